@@ -1,0 +1,30 @@
+# The two commands: `make test` and `make demo`. Both create .venv when it is missing and
+# install the pinned environment (requirements.lock; torch is exactly 2.13.0, CPU build).
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+DEMO   := build/demo
+
+.PHONY: test demo bench clean
+
+$(STAMP): requirements.lock pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.lock
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+demo: $(STAMP)
+	test -f $(DEMO)/pipeline.toml || $(VENV)/bin/motionpipe init $(DEMO) --demo
+	$(VENV)/bin/motionpipe -C $(DEMO) run
+	$(VENV)/bin/motionpipe -C $(DEMO) status
+
+bench: $(STAMP)
+	$(PY) bench/bench_plan_noop.py
+	$(PY) bench/bench_executor_overhead.py
+
+clean:
+	rm -rf $(VENV) build .pytest_cache

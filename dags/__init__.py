@@ -1,0 +1,1 @@
+"""DAG definitions: ``dags/<name>.py`` defines ``dag``; ``motionpipe run --dag <name>`` runs it."""

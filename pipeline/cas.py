@@ -1,0 +1,99 @@
+"""Content-addressed blob store: ``cas/<ab>/<sha256>``.
+
+Writes go to a temporary file under ``tmp/``, are fsynced, then renamed into place, so a
+partial blob is never visible under its digest. Blobs are immutable and deduplicated.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+from .digest import file_sha256
+
+
+class BlobStore:
+    """A folder of immutable blobs named by the sha256 of their bytes."""
+
+    def __init__(self, root: Path | str):
+        self.root = Path(root)
+        self.cas = self.root / "cas"
+        self.tmp = self.root / "tmp"
+
+    def ensure(self) -> None:
+        self.cas.mkdir(parents=True, exist_ok=True)
+        self.tmp.mkdir(parents=True, exist_ok=True)
+
+    def path(self, digest: str) -> Path:
+        return self.cas / digest[:2] / digest
+
+    def exists(self, digest: str) -> bool:
+        return self.path(digest).is_file()
+
+    def put(self, data: bytes) -> str:
+        """Store bytes; return their digest. Atomic and idempotent."""
+        digest = hashlib.sha256(data).hexdigest()
+        final = self.path(digest)
+        if final.is_file():
+            return digest
+        final.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(dir=self.tmp, prefix=digest[:16] + ".")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp_name, final)
+        except BaseException:
+            try:
+                os.unlink(tmp_name)
+            except FileNotFoundError:
+                pass
+            raise
+        return digest
+
+    def get(self, digest: str) -> bytes:
+        try:
+            return self.path(digest).read_bytes()
+        except FileNotFoundError:
+            raise FileNotFoundError(f"blob {digest} is missing from {self.cas}") from None
+
+    def digests(self) -> Iterator[str]:
+        """Every stored digest (one directory listing per prefix folder)."""
+        if not self.cas.is_dir():
+            return
+        for prefix in os.scandir(self.cas):
+            if prefix.is_dir():
+                for entry in os.scandir(prefix.path):
+                    yield entry.name
+
+    def verify(self, digest: str) -> str | None:
+        """Re-hash one blob; return the actual digest when it differs, else None."""
+        actual = file_sha256(str(self.path(digest)))
+        return None if actual == digest else actual
+
+    def delete(self, digest: str) -> int:
+        """Remove one blob; return the bytes freed."""
+        path = self.path(digest)
+        try:
+            size = path.stat().st_size
+            path.unlink()
+            return size
+        except FileNotFoundError:
+            return 0
+
+    def clear_tmp(self) -> int:
+        """Drop temporary files left by killed writers (call only under the run lock)."""
+        removed = 0
+        if self.tmp.is_dir():
+            for entry in os.scandir(self.tmp):
+                try:
+                    os.unlink(entry.path)
+                    removed += 1
+                except FileNotFoundError:
+                    pass
+        return removed

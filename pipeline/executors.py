@@ -1,0 +1,41 @@
+"""Executors behind the ``concurrent.futures.Executor`` interface.
+
+* ``serial``:  runs each batch in the calling process when it is submitted (debugging, tests).
+* ``process``: ``ProcessPoolExecutor`` with the spawn start method and one BLAS/torch thread
+  per worker (the default).
+
+Anything with ``submit`` returning futures drops in (a Dask client's executor will).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from typing import Any, Callable
+
+from .errors import ConfigError
+
+
+class SerialExecutor(Executor):
+    """Runs work synchronously at ``submit`` time; results come back as done futures."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:
+            future.set_exception(exc)
+        return future
+
+
+def make_executor(kind: str, workers: int) -> Executor:
+    """Build the executor named in config or on the command line."""
+    if kind == "serial":
+        return SerialExecutor()
+    if kind == "process":
+        import multiprocessing
+
+        from .worker import init_worker
+
+        return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=init_worker)
+    raise ConfigError(f"unknown executor {kind!r} (choose serial or process)")

@@ -1,0 +1,62 @@
+"""Cache keys: what an action's output depends on, hashed.
+
+    key = sha256(canonical_json({
+        "inputs": {port: content digest of the input bytes (or a Merkle root of a clip set)},
+        "static": sha256(canonical_json({stage, version, code, params, env, schema, granularity, expand})),
+        "unit":   the clip / group id,
+    }))
+
+Inputs enter by content, never by upstream key: a rebuilt upstream that yields the same bytes
+leaves every downstream key unchanged (early cutoff).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+from .codedigest import CodeDigest, code_digest
+from .digest import digest_json
+from .params import params_to_json
+from .stage import Stage
+
+
+@dataclass(frozen=True)
+class StaticKey:
+    """The per-stage part of every key of that stage, with its ingredients kept for reasons."""
+
+    digest: str
+    version: str
+    code: CodeDigest
+    params: dict[str, Any]
+    params_digest: str
+    env: dict[str, Any]
+    env_digest: str
+    schema: str
+    schema_version: str
+
+
+def static_key(stage: Stage, params: Any, env: dict[str, Any], env_digest: str) -> StaticKey:
+    module = sys.modules[stage.module]
+    code = code_digest(stage.module, module.__file__)
+    params_json = params_to_json(params)
+    params_digest = digest_json(params_json)
+    ingredients = {
+        "stage": stage.name, "version": stage.version, "code": code.digest, "params": params_digest,
+        "env": env_digest, "schema": [stage.output.name, stage.output.version],
+        "granularity": stage.granularity, "expand": stage.expand,
+    }
+    return StaticKey(digest=digest_json(ingredients), version=stage.version, code=code, params=params_json,
+                     params_digest=params_digest, env=env, env_digest=env_digest, schema=stage.output.name,
+                     schema_version=stage.output.version)
+
+
+def unit_key(static_digest: str, unit: str, port_digests: dict[str, str | None]) -> str:
+    """The action key of one unit; equal to ``digest_json`` of the documented dict, built fast."""
+    inputs = ",".join(f"{json.dumps(p, ensure_ascii=False)}:{json.dumps(port_digests[p])}"
+                      for p in sorted(port_digests))
+    text = f'{{"inputs":{{{inputs}}},"static":"{static_digest}","unit":{json.dumps(unit, ensure_ascii=False)}}}'
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()

@@ -1,0 +1,268 @@
+"""The SQLite manifest: runs, actions, lineage, artifacts, heads, outputs, quarantine.
+
+One file, WAL mode. Only the coordinator writes (one transaction per finished batch);
+``plan``, ``status`` and ``explain`` read while a run is going on.
+
+Tables
+  runs(run_id, started_utc, finished_utc, status, command, dag, executor, workers, ...)
+  run_stages(run_id, stage, executed, cached, failed, seconds)
+  actions(key, stage, unit, stage_version, code_digest, params_digest, env_digest,
+          schema, schema_version, run_id, seconds)          -- one row per executed key
+  action_outputs(key, clip, digest)                         -- what a key produced
+  action_inputs(key, port, clip, ref, digest)               -- lineage edges (ref: source/stage)
+  artifacts(digest, nbytes, codec)
+  heads(stage, unit, key, status, run_id)                   -- current action per unit
+  outputs(stage, clip, digest, unit)                        -- current good outputs
+  quarantine(stage, unit, key, run_id, error_type, message, traceback, inputs)
+  documents(digest, kind, body)                             -- code maps, params, env JSON
+  source_files(source, rel, size, mtime_ns, inode, digest)  -- content-hash memo
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import sqlite3
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+SCHEMA_VERSION = "1"
+
+_DDL = """
+CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS runs(
+  run_id INTEGER PRIMARY KEY, started_utc TEXT NOT NULL, finished_utc TEXT, status TEXT NOT NULL,
+  command TEXT NOT NULL, dag TEXT NOT NULL, executor TEXT NOT NULL, workers INTEGER NOT NULL,
+  executed INTEGER DEFAULT 0, cached INTEGER DEFAULT 0, failed INTEGER DEFAULT 0);
+CREATE TABLE IF NOT EXISTS run_stages(
+  run_id INTEGER NOT NULL, stage TEXT NOT NULL, executed INTEGER NOT NULL, cached INTEGER NOT NULL,
+  fresh INTEGER NOT NULL, failed INTEGER NOT NULL, seconds REAL NOT NULL, PRIMARY KEY(run_id, stage));
+CREATE TABLE IF NOT EXISTS actions(
+  key TEXT PRIMARY KEY, stage TEXT NOT NULL, unit TEXT NOT NULL, stage_version TEXT NOT NULL,
+  code_digest TEXT NOT NULL, params_digest TEXT NOT NULL, env_digest TEXT NOT NULL,
+  schema TEXT NOT NULL, schema_version TEXT NOT NULL, run_id INTEGER NOT NULL, seconds REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS action_outputs(
+  key TEXT NOT NULL, clip TEXT NOT NULL, digest TEXT NOT NULL, PRIMARY KEY(key, clip));
+CREATE INDEX IF NOT EXISTS action_outputs_digest ON action_outputs(digest);
+CREATE TABLE IF NOT EXISTS action_inputs(
+  key TEXT NOT NULL, port TEXT NOT NULL, clip TEXT NOT NULL, ref TEXT NOT NULL, digest TEXT,
+  PRIMARY KEY(key, port, clip));
+CREATE TABLE IF NOT EXISTS artifacts(digest TEXT PRIMARY KEY, nbytes INTEGER NOT NULL, codec TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS heads(
+  stage TEXT NOT NULL, unit TEXT NOT NULL, key TEXT NOT NULL, status TEXT NOT NULL, run_id INTEGER NOT NULL,
+  PRIMARY KEY(stage, unit));
+CREATE TABLE IF NOT EXISTS outputs(
+  stage TEXT NOT NULL, clip TEXT NOT NULL, digest TEXT NOT NULL, unit TEXT NOT NULL, PRIMARY KEY(stage, clip));
+CREATE INDEX IF NOT EXISTS outputs_clip ON outputs(clip);
+CREATE TABLE IF NOT EXISTS quarantine(
+  stage TEXT NOT NULL, unit TEXT NOT NULL, key TEXT NOT NULL, run_id INTEGER NOT NULL, error_type TEXT NOT NULL,
+  message TEXT NOT NULL, traceback TEXT NOT NULL, inputs TEXT NOT NULL, PRIMARY KEY(stage, unit));
+CREATE TABLE IF NOT EXISTS documents(digest TEXT PRIMARY KEY, kind TEXT NOT NULL, body TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS source_files(
+  source TEXT NOT NULL, rel TEXT NOT NULL, size INTEGER NOT NULL, mtime_ns INTEGER NOT NULL,
+  inode INTEGER NOT NULL, digest TEXT NOT NULL, PRIMARY KEY(source, rel));
+CREATE INDEX IF NOT EXISTS source_files_digest ON source_files(digest);
+"""
+
+# Tables whose rows depend only on the inputs (two fresh builds must agree on them).
+CONTENT_TABLES = ("actions", "action_outputs", "action_inputs", "artifacts", "heads", "outputs",
+                  "quarantine", "documents")
+RUN_METADATA_COLUMNS = ("seconds",)
+
+
+def utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+@dataclass(frozen=True)
+class Head:
+    key: str
+    status: str  # "ok" | "quarantined"
+
+
+@dataclass
+class ActionRecord:
+    """Everything the coordinator commits for one executed (stage, unit)."""
+
+    key: str
+    stage: str
+    unit: str
+    stage_version: str
+    code_digest: str
+    params_digest: str
+    env_digest: str
+    schema: str
+    schema_version: str
+    seconds: float
+    inputs: list[tuple[str, str, str, str | None]]  # (port, clip, ref, digest)
+    outputs: list[tuple[str, str, int, str]]  # (clip, digest, nbytes, codec)
+
+
+class Manifest:
+    """Thin, explicit access to the manifest database."""
+
+    def __init__(self, path: Path | str, readonly: bool = False):
+        self.path = Path(path)
+        if readonly:
+            uri = f"file:{self.path}?mode=ro"
+            self.db = sqlite3.connect(uri, uri=True, timeout=30, isolation_level=None)
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.db = sqlite3.connect(self.path, timeout=30, isolation_level=None)
+            self.db.execute("PRAGMA journal_mode=WAL")
+            self.db.execute("PRAGMA synchronous=NORMAL")
+            self.db.executescript(_DDL)
+            self.db.execute("INSERT OR IGNORE INTO meta VALUES('schema_version', ?)", (SCHEMA_VERSION,))
+        self.db.execute("PRAGMA foreign_keys=OFF")
+
+    def close(self) -> None:
+        self.db.close()
+
+    # -- transactions -------------------------------------------------------------------
+    def __enter__(self) -> "Manifest":
+        self.db.execute("BEGIN IMMEDIATE")
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        self.db.execute("COMMIT" if exc_type is None else "ROLLBACK")
+
+    # -- runs -----------------------------------------------------------------------------
+    def start_run(self, command: str, dag: str, executor: str, workers: int) -> int:
+        with self:
+            self.db.execute("UPDATE runs SET status='interrupted' WHERE status='running'")
+            cur = self.db.execute(
+                "INSERT INTO runs(started_utc, status, command, dag, executor, workers) VALUES(?,?,?,?,?,?)",
+                (utc_now(), "running", command, dag, executor, workers))
+            return int(cur.lastrowid)
+
+    def finish_run(self, run_id: int, status: str, executed: int, cached: int, failed: int) -> None:
+        with self:
+            self.db.execute("UPDATE runs SET finished_utc=?, status=?, executed=?, cached=?, failed=? WHERE run_id=?",
+                            (utc_now(), status, executed, cached, failed, run_id))
+
+    def record_stage(self, run_id: int, stage: str, executed: int, cached: int, fresh: int, failed: int,
+                     seconds: float) -> None:
+        with self:
+            self.db.execute("INSERT OR REPLACE INTO run_stages VALUES(?,?,?,?,?,?,?)",
+                            (run_id, stage, executed, cached, fresh, failed, seconds))
+
+    # -- reads used by the planner -----------------------------------------------------
+    def heads(self, stage: str) -> dict[str, Head]:
+        rows = self.db.execute("SELECT unit, key, status FROM heads WHERE stage=?", (stage,))
+        return {u: Head(k, s) for u, k, s in rows}
+
+    def outputs(self, stage: str) -> dict[str, str]:
+        return dict(self.db.execute("SELECT clip, digest FROM outputs WHERE stage=?", (stage,)))
+
+    def outputs_by_unit(self, stage: str) -> dict[str, list[tuple[str, str]]]:
+        result: dict[str, list[tuple[str, str]]] = {}
+        for clip, digest, unit in self.db.execute("SELECT clip, digest, unit FROM outputs WHERE stage=?", (stage,)):
+            result.setdefault(unit, []).append((clip, digest))
+        return result
+
+    def action(self, key: str) -> dict[str, Any] | None:
+        cur = self.db.execute("SELECT * FROM actions WHERE key=?", (key,))
+        row = cur.fetchone()
+        if row is None:
+            return None
+        return dict(zip([c[0] for c in cur.description], row))
+
+    def action_outputs(self, key: str) -> list[tuple[str, str]]:
+        return list(self.db.execute("SELECT clip, digest FROM action_outputs WHERE key=? ORDER BY clip", (key,)))
+
+    def action_inputs(self, key: str) -> list[tuple[str, str, str | None]]:
+        """(port, clip, digest) rows of one action."""
+        return list(self.db.execute(
+            "SELECT port, clip, digest FROM action_inputs WHERE key=? ORDER BY port, clip", (key,)))
+
+    def known_actions(self, keys: Iterable[str]) -> set[str]:
+        keys = list(keys)
+        found: set[str] = set()
+        for i in range(0, len(keys), 900):
+            chunk = keys[i:i + 900]
+            marks = ",".join("?" * len(chunk))
+            found.update(k for (k,) in self.db.execute(f"SELECT key FROM actions WHERE key IN ({marks})", chunk))
+        return found
+
+    def document(self, digest: str) -> Any:
+        row = self.db.execute("SELECT body FROM documents WHERE digest=?", (digest,)).fetchone()
+        return json.loads(row[0]) if row else None
+
+    def quarantine_record(self, stage: str, key: str) -> dict[str, Any] | None:
+        row = self.db.execute("SELECT inputs FROM quarantine WHERE stage=? AND key=?", (stage, key)).fetchone()
+        return json.loads(row[0]) if row else None
+
+    def quarantined(self, stage: str) -> dict[str, str]:
+        return dict(self.db.execute("SELECT unit, key FROM quarantine WHERE stage=?", (stage,)))
+
+    def source_memo(self, source: str) -> dict[str, tuple[int, int, int, str]]:
+        rows = self.db.execute("SELECT rel, size, mtime_ns, inode, digest FROM source_files WHERE source=?", (source,))
+        return {rel: (size, mtime, inode, digest) for rel, size, mtime, inode, digest in rows}
+
+    # -- writes (coordinator only) ------------------------------------------------------
+    def put_document(self, digest: str, kind: str, body: Any) -> None:
+        self.db.execute("INSERT OR IGNORE INTO documents VALUES(?,?,?)",
+                        (digest, kind, json.dumps(body, sort_keys=True, separators=(",", ":"))))
+
+    def update_source_memo(self, source: str, rows: list[tuple[str, int, int, int, str]],
+                           removed: Iterable[str]) -> None:
+        with self:
+            self.db.executemany("INSERT OR REPLACE INTO source_files VALUES(?,?,?,?,?,?)",
+                                [(source, *r) for r in rows])
+            self.db.executemany("DELETE FROM source_files WHERE source=? AND rel=?", [(source, r) for r in removed])
+
+    def commit_success(self, rec: ActionRecord, run_id: int) -> None:
+        """Record an executed action and make it the unit's head (inside a transaction)."""
+        db = self.db
+        db.execute("INSERT OR IGNORE INTO actions VALUES(?,?,?,?,?,?,?,?,?,?,?)",
+                   (rec.key, rec.stage, rec.unit, rec.stage_version, rec.code_digest, rec.params_digest,
+                    rec.env_digest, rec.schema, rec.schema_version, run_id, rec.seconds))
+        db.executemany("INSERT OR IGNORE INTO action_inputs VALUES(?,?,?,?,?)",
+                       [(rec.key, port, clip, ref, digest) for port, clip, ref, digest in rec.inputs])
+        db.executemany("INSERT OR IGNORE INTO action_outputs VALUES(?,?,?)",
+                       [(rec.key, clip, digest) for clip, digest, _, _ in rec.outputs])
+        db.executemany("INSERT OR IGNORE INTO artifacts VALUES(?,?,?)",
+                       [(digest, nbytes, codec) for _, digest, nbytes, codec in rec.outputs])
+        self.set_head(rec.stage, rec.unit, rec.key, [(c, d) for c, d, _, _ in rec.outputs], run_id)
+
+    def set_head(self, stage: str, unit: str, key: str, outputs: list[tuple[str, str]], run_id: int) -> None:
+        db = self.db
+        db.execute("INSERT OR REPLACE INTO heads VALUES(?,?,?,?,?)", (stage, unit, key, "ok", run_id))
+        db.execute("DELETE FROM outputs WHERE stage=? AND unit=?", (stage, unit))
+        db.executemany("INSERT INTO outputs VALUES(?,?,?,?)", [(stage, c, d, unit) for c, d in outputs])
+        db.execute("DELETE FROM quarantine WHERE stage=? AND unit=?", (stage, unit))
+
+    def commit_failure(self, stage: str, unit: str, key: str, run_id: int, error_type: str, message: str,
+                       traceback: str, inputs: dict[str, Any]) -> None:
+        db = self.db
+        db.execute("INSERT OR REPLACE INTO heads VALUES(?,?,?,?,?)", (stage, unit, key, "quarantined", run_id))
+        db.execute("DELETE FROM outputs WHERE stage=? AND unit=?", (stage, unit))
+        db.execute("INSERT OR REPLACE INTO quarantine VALUES(?,?,?,?,?,?,?,?)",
+                   (stage, unit, key, run_id, error_type, message, traceback,
+                    json.dumps(inputs, sort_keys=True, separators=(",", ":"))))
+
+    def clip_owner(self, stage: str, clips: list[str], unit: str) -> tuple[str, str] | None:
+        """The first of ``clips`` that another unit of ``stage`` already outputs, with that unit."""
+        for clip in clips:
+            row = self.db.execute("SELECT unit FROM outputs WHERE stage=? AND clip=? AND unit!=?",
+                                  (stage, clip, unit)).fetchone()
+            if row:
+                return clip, row[0]
+        return None
+
+    def drop_unit(self, stage: str, unit: str) -> None:
+        self.db.execute("DELETE FROM heads WHERE stage=? AND unit=?", (stage, unit))
+        self.db.execute("DELETE FROM outputs WHERE stage=? AND unit=?", (stage, unit))
+        self.db.execute("DELETE FROM quarantine WHERE stage=? AND unit=?", (stage, unit))
+
+    # -- inspection ---------------------------------------------------------------------
+    def dump_content(self) -> dict[str, list[tuple[Any, ...]]]:
+        """Sorted rows of every content table, run-metadata columns removed (for parity tests)."""
+        dump: dict[str, list[tuple[Any, ...]]] = {}
+        for table in CONTENT_TABLES:
+            cur = self.db.execute(f"SELECT * FROM {table}")
+            names = [c[0] for c in cur.description]
+            keep = [i for i, n in enumerate(names) if n not in RUN_METADATA_COLUMNS]
+            dump[table] = sorted(tuple(row[i] for i in keep) for row in cur)
+        return dump

@@ -1,0 +1,298 @@
+"""The planner: current keys vs the manifest = which (stage, unit) pairs are stale, and why.
+
+It works one stage at a time in DAG order, from what upstream currently provides
+(``Availability``). ``motionpipe run`` executes a stage's stale units before planning the next
+stage, so downstream keys see real upstream digests (and stop early when bytes did not
+change). ``motionpipe plan`` plans every stage at once: inputs still to be rebuilt carry a
+``pending:`` digest and their consumers are reported as stale because of them.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+from dataclasses import dataclass, field
+from typing import Any
+
+from .codedigest import changed_files
+from .digest import merkle_root
+from .keys import StaticKey, unit_key
+from .manifest import Head, Manifest
+from .sources import SourceFile
+from .stage import GLOBAL_UNIT, Stage
+from .worker import Ref
+
+PENDING = "pending:"
+
+
+@dataclass
+class Availability:
+    """What one source or stage offers downstream right now."""
+
+    files: dict[str, SourceFile] = field(default_factory=dict)  # sources only
+    digests: dict[str, str] = field(default_factory=dict)  # clip -> digest (or pending:...)
+    unavailable: dict[str, str] = field(default_factory=dict)  # clip -> why (quarantined, blocked)
+    incomplete: bool = False  # children of a stale expand unit are unknown until it runs
+    is_source: bool = False
+
+    def ref(self, clip: str) -> Ref:
+        if self.is_source:
+            f = self.files[clip]
+            return ("file", f.path, f.rel, f.digest)
+        return ("blob", self.digests[clip])
+
+
+@dataclass
+class UnitPlan:
+    unit: str
+    state: str  # fresh | cached | stale | quarantined | blocked | missing
+    reason: str = ""
+    key: str = ""
+    inputs: dict[str, Ref] = field(default_factory=dict)
+    lineage: list[tuple[str, str, str, str | None]] = field(default_factory=list)  # (port, clip, ref, digest)
+    cached_outputs: list[tuple[str, str]] = field(default_factory=list)
+    previous_outputs: list[tuple[str, str]] = field(default_factory=list)
+
+
+@dataclass
+class StagePlan:
+    stage: Stage
+    static: StaticKey
+    units: list[UnitPlan]
+    removed: list[str]
+    skipped: str = ""
+
+    def by_state(self, state: str) -> list[UnitPlan]:
+        return [u for u in self.units if u.state == state]
+
+
+class Planner:
+    """Plans stages against one manifest and blob listing."""
+
+    def __init__(self, manifest: Manifest, blobs: set[str], sources: set[str], clip_glob: str | None = None,
+                 retry_quarantined: bool = False):
+        self.manifest = manifest
+        self.sources = sources
+        self.blobs = blobs
+        self.clip_glob = clip_glob
+        self.retry_quarantined = retry_quarantined
+
+    def _selected(self, unit: str) -> bool:
+        return self.clip_glob is None or fnmatch.fnmatchcase(unit, self.clip_glob)
+
+    # -- units and their inputs ---------------------------------------------------------
+    def _clip_units(self, stage: Stage, avail: dict[str, Availability]) -> tuple[list[UnitPlan], dict[str, dict[str, str | None]]]:
+        primary = stage.primary_port()
+        assert primary is not None
+        prim = avail[stage.inputs[primary].ref]
+        units: list[UnitPlan] = []
+        digests: dict[str, dict[str, str | None]] = {}
+        broadcast: dict[str, tuple[str | None, str]] = {}
+        for port, inp in stage.inputs.items():
+            if inp.broadcast:
+                up = avail[inp.ref]
+                broadcast[port] = (up.digests.get(GLOBAL_UNIT), up.unavailable.get(GLOBAL_UNIT, "not built"))
+        clips = sorted(set(prim.files if prim.is_source else prim.digests) | set(prim.unavailable))
+        for clip in clips:
+            if not self._selected(clip):
+                continue
+            if clip in prim.unavailable:
+                units.append(UnitPlan(clip, "blocked", f"input {primary!r} from {stage.inputs[primary].ref}: "
+                                                       f"{prim.unavailable[clip]}"))
+                continue
+            plan = UnitPlan(clip, "")
+            port_digests: dict[str, str | None] = {}
+            for port, inp in stage.inputs.items():
+                up = avail[inp.ref]
+                if inp.broadcast:
+                    digest, why = broadcast[port]
+                    if digest is None:
+                        plan.state, plan.reason = "blocked", f"broadcast input {port!r} from {inp.ref}: {why}"
+                        break
+                    plan.inputs[port] = ("blob", digest)
+                    plan.lineage.append((port, GLOBAL_UNIT, inp.ref, digest))
+                    port_digests[port] = digest
+                    continue
+                if clip in up.unavailable:
+                    plan.state, plan.reason = "blocked", f"input {port!r} from {inp.ref}: {up.unavailable[clip]}"
+                    break
+                present = clip in (up.files if up.is_source else up.digests)
+                if not present:
+                    if inp.optional:
+                        plan.inputs[port] = ("none",)
+                        plan.lineage.append((port, clip, inp.ref, None))
+                        port_digests[port] = None
+                        continue
+                    plan.state = "missing"
+                    plan.reason = f"missing input: {inp.ref} has no clip {clip!r} (port {port!r})"
+                    port_digests[port] = None
+                    plan.lineage.append((port, clip, inp.ref, None))
+                    continue
+                ref = up.ref(clip)
+                plan.inputs[port] = ref
+                plan.lineage.append((port, clip, inp.ref, ref[-1]))
+                port_digests[port] = ref[-1]
+            units.append(plan)
+            digests[clip] = port_digests
+        return units, digests
+
+    def _set_units(self, stage: Stage, params: Any, avail: dict[str, Availability]) -> tuple[list[UnitPlan], dict[str, dict[str, str | None]]]:
+        """Units of global and group stages: each sees a set of clips per port."""
+        if self.clip_glob is not None:
+            return [], {}
+        primary = next(iter(stage.inputs))
+        prim = avail[stage.inputs[primary].ref]
+        clips = sorted(prim.files if prim.is_source else prim.digests)
+        if stage.granularity == "global":
+            groups = {GLOBAL_UNIT: clips}
+        else:
+            assert stage.group_by is not None
+            groups = {str(g): sorted(m) for g, m in stage.group_by(clips, params).items()}
+            known = set(clips)
+            for g, members in groups.items():
+                stray = [m for m in members if m not in known]
+                if stray:
+                    raise ValueError(f"group_by of stage {stage.name!r} put unknown clip {stray[0]!r} in group {g!r}")
+        units: list[UnitPlan] = []
+        digests: dict[str, dict[str, str | None]] = {}
+        for group, members in sorted(groups.items()):
+            plan = UnitPlan(group, "")
+            port_digests: dict[str, str | None] = {}
+            for port, inp in stage.inputs.items():
+                up = avail[inp.ref]
+                have = [c for c in members if c in (up.files if up.is_source else up.digests)]
+                refs = [(c, up.ref(c)) for c in have]
+                plan.inputs[port] = ("clips", refs)
+                plan.lineage.extend((port, c, inp.ref, r[-1]) for c, r in refs)
+                port_digests[port] = merkle_root((c, r[-1]) for c, r in refs)
+                if up.incomplete:
+                    port_digests[port] = PENDING + "incomplete"
+            units.append(plan)
+            digests[group] = port_digests
+        return units, digests
+
+    # -- classification ------------------------------------------------------------------
+    def plan_stage(self, stage: Stage, static: StaticKey, params: Any, avail: dict[str, Availability]) -> StagePlan:
+        if stage.granularity == "clip":
+            units, digests = self._clip_units(stage, avail)
+        else:
+            units, digests = self._set_units(stage, params, avail)
+            if self.clip_glob is not None:
+                return StagePlan(stage, static, [], [], skipped=f"{stage.granularity} stage skipped with --clips")
+        heads = self.manifest.heads(stage.name)
+        outputs = self.manifest.outputs_by_unit(stage.name)
+        keyed = [u for u in units if u.state in ("", "missing")]
+        for u in keyed:
+            u.key = unit_key(static.digest, u.unit, digests[u.unit])
+        unknown = [u.key for u in keyed if u.state == "" and (heads.get(u.unit) is None or heads[u.unit].key != u.key)]
+        known = self.manifest.known_actions(unknown) if unknown else set()
+        for u in units:
+            head = heads.get(u.unit)
+            u.previous_outputs = outputs.get(u.unit, [])
+            if u.state == "missing":
+                if head is not None and head.key == u.key and head.status == "quarantined" and not self.retry_quarantined:
+                    u.state, u.reason = "quarantined", f"quarantined earlier: {u.reason}"
+                continue
+            if u.state == "blocked":
+                continue
+            self._classify(stage, static, u, head, digests[u.unit], known)
+        present = {u.unit for u in units}
+        removed = sorted(unit for unit in heads if unit not in present and self._selected(unit))
+        return StagePlan(stage, static, units, removed)
+
+    def _classify(self, stage: Stage, static: StaticKey, u: UnitPlan, head: Head | None,
+                  port_digests: dict[str, str | None], known: set[str]) -> None:
+        if head is not None and head.key == u.key:
+            if head.status == "quarantined":
+                if self.retry_quarantined:
+                    u.state, u.reason = "stale", "retrying quarantined clip (--retry-quarantined)"
+                else:
+                    u.state, u.reason = "quarantined", "quarantined earlier with the same key"
+                return
+            if all(d in self.blobs for _, d in u.previous_outputs) and u.previous_outputs:
+                u.state = "fresh"
+            else:
+                u.state, u.reason = "stale", "output missing"
+            return
+        reason = self.reason(stage, static, u, head, port_digests)
+        if u.key in known:
+            cached = self.manifest.action_outputs(u.key)
+            if cached and all(d in self.blobs for _, d in cached):
+                u.state, u.reason, u.cached_outputs = "cached", reason, cached
+                return
+        u.state, u.reason = "stale", reason
+
+    # -- reasons -----------------------------------------------------------------------
+    def reason(self, stage: Stage, static: StaticKey, u: UnitPlan, head: Head | None,
+               port_digests: dict[str, str | None]) -> str:
+        if head is None:
+            return "new clip" if stage.granularity == "clip" else f"new {'group' if stage.granularity == 'group' else 'output'}"
+        old = self._old_ingredients(stage, head)
+        if old is None:
+            return "key changed (no record of the previous action)"
+        ingredients, old_ports = old
+        reasons: list[str] = []
+        if ingredients["stage_version"] != static.version:
+            reasons.append(f"version of stage {stage.name} changed ({ingredients['stage_version']} -> {static.version})")
+        if ingredients["code_digest"] != static.code.digest:
+            before = self.manifest.document(ingredients["code_digest"]) or {}
+            files = changed_files(before, static.code.files)
+            shown = ", ".join(files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")
+            reasons.append(f"code of {shown or 'the stage'} changed")
+        if ingredients["params_digest"] != static.params_digest:
+            before = self.manifest.document(ingredients["params_digest"]) or {}
+            keys = sorted(k for k in set(before) | set(static.params) if before.get(k) != static.params.get(k))
+            reasons.extend(f"params.{stage.name}.{k} changed" for k in keys)
+        if ingredients["env_digest"] != static.env_digest:
+            reasons.append(self._env_reason(ingredients["env_digest"], static.env))
+        if (ingredients["schema"], ingredients["schema_version"]) != (static.schema, static.schema_version):
+            reasons.append(f"schema changed ({ingredients['schema']} v{ingredients['schema_version']} -> "
+                           f"{static.schema} v{static.schema_version})")
+        for port, inp in stage.inputs.items():
+            before = old_ports.get(port, {})
+            if stage.granularity == "clip":
+                old_digest = next(iter(before.values()), None)
+                if old_digest != port_digests.get(port):
+                    reasons.append(self._input_reason(stage, port, u.unit))
+            else:
+                now = {c: d for p, c, _, d in u.lineage if p == port}
+                added = len(set(now) - set(before))
+                dropped = len(set(before) - set(now))
+                changed = sum(1 for c in set(now) & set(before) if now[c] != before[c])
+                if added or dropped or changed or (port_digests.get(port) or "").startswith(PENDING):
+                    detail = ", ".join(f"{n} {w}" for n, w in ((changed, "changed"), (added, "added"),
+                                                               (dropped, "removed")) if n)
+                    reasons.append(f"input from {inp.ref} changed" + (f" ({detail})" if detail else " (pending)"))
+        return "; ".join(reasons) or "key changed"
+
+    def _input_reason(self, stage: Stage, port: str, unit: str) -> str:
+        ref = stage.inputs[port].ref
+        if ref in self.sources:
+            return "source changed"
+        return f"input from stage {ref} changed"
+
+    def _old_ingredients(self, stage: Stage, head: Head) -> tuple[dict[str, Any], dict[str, dict[str, str | None]]] | None:
+        if head.status == "quarantined":
+            record = self.manifest.quarantine_record(stage.name, head.key)
+            if record is None:
+                return None
+            return record["ingredients"], record["ports"]
+        action = self.manifest.action(head.key)
+        if action is None:
+            return None
+        ports: dict[str, dict[str, str | None]] = {}
+        for port, clip, digest in self.manifest.action_inputs(head.key):
+            ports.setdefault(port, {})[clip] = digest
+        return action, ports
+
+    def _env_reason(self, old_digest: str, env: dict[str, Any]) -> str:
+        before = self.manifest.document(old_digest)
+        if not before:
+            return "environment changed"
+        diffs = []
+        if before.get("python") != env.get("python"):
+            diffs.append(f"python {before.get('python')} -> {env.get('python')}")
+        old_libs, new_libs = before.get("libraries", {}), env.get("libraries", {})
+        for lib in sorted(set(old_libs) | set(new_libs)):
+            if old_libs.get(lib) != new_libs.get(lib):
+                diffs.append(f"{lib} {old_libs.get(lib)} -> {new_libs.get(lib)}")
+        return "environment changed" + (f" ({', '.join(diffs)})" if diffs else "")

@@ -1,0 +1,304 @@
+"""``motionpipe run``: plan each stage, send its stale units to the executor in batches,
+record every result in the manifest as it arrives.
+
+Crash safety: a worker writes blobs atomically before it reports them; the coordinator
+commits a batch's results in one SQLite transaction, and a unit's head only ever points at
+blobs that exist. A killed run leaves at most some unreferenced blobs and temp files behind;
+the next run cleans the temp files and carries on from the committed heads.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import time
+from concurrent.futures import Executor, Future
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from typing import Any
+
+from . import faults
+from .dag import Dag
+from .executors import make_executor
+from .keys import StaticKey
+from .manifest import ActionRecord, Manifest
+from .planner import Availability, Planner, StagePlan, UnitPlan
+from .progress import Reporter
+from .stage import Stage
+from .worker import Batch, Item, ItemResult, run_batch
+from .workspace import Workspace
+
+
+@dataclass
+class RunOptions:
+    dag: str | None = None
+    stages: list[str] = field(default_factory=list)
+    clips: str | None = None
+    executor: str | None = None
+    workers: int | None = None
+    batch_size: int | None = None
+    keep_going: bool | None = None
+    retry_quarantined: bool = False
+    wait: bool = False
+    command: str = "run"
+
+
+@dataclass
+class StageSummary:
+    stage: str
+    fresh: int = 0
+    cached: int = 0
+    executed: int = 0
+    failed: int = 0
+    blocked: int = 0
+    quarantined: int = 0
+    removed: int = 0
+    skipped: str = ""
+    seconds: float = 0.0
+
+    def counts(self) -> dict[str, Any]:
+        return {"executed": self.executed, "cached": self.cached, "up to date": self.fresh,
+                "failed": self.failed, "still quarantined": self.quarantined, "blocked": self.blocked,
+                "removed": self.removed, "seconds": round(self.seconds, 3)}
+
+
+@dataclass
+class RunSummary:
+    run_id: int
+    stages: list[StageSummary]
+    failures: list[tuple[str, str, str]]  # (stage, unit, message)
+    aborted: bool = False
+
+    @property
+    def executed(self) -> int:
+        return sum(s.executed for s in self.stages)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures and not self.aborted and not any(s.quarantined for s in self.stages)
+
+
+def _ingredients(static: StaticKey) -> dict[str, str]:
+    return {"stage_version": static.version, "code_digest": static.code.digest,
+            "params_digest": static.params_digest, "env_digest": static.env_digest,
+            "schema": static.schema, "schema_version": static.schema_version}
+
+
+class Runner:
+    """Runs one DAG over one workspace; the only writer of its manifest."""
+
+    def __init__(self, ws: Workspace, options: RunOptions, reporter: Reporter):
+        self.ws = ws
+        self.opt = options
+        self.reporter = reporter
+        cfg = ws.config
+        self.kind = options.executor or cfg.executor
+        self.workers = options.workers or cfg.effective_workers()
+        self.batch_size = options.batch_size if options.batch_size is not None else cfg.batch_size
+        self.keep_going = cfg.keep_going if options.keep_going is None else options.keep_going
+        self.failures: list[tuple[str, str, str]] = []
+        self.stop = False
+        self._executor: Executor | None = None
+
+    # -- executor lifecycle ---------------------------------------------------------------
+    def executor(self) -> Executor:
+        if self._executor is None:
+            self._executor = make_executor(self.kind, self.workers)
+        return self._executor
+
+    def _reset_executor(self) -> None:
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._executor = None
+
+    # -- main loop ----------------------------------------------------------------------------
+    def run(self, dag: Dag, manifest: Manifest) -> RunSummary:
+        params = self.ws.bind_params(dag)
+        statics = self.ws.static_keys(dag, params)
+        self.ws.blobs.ensure()
+        self.ws.blobs.clear_tmp()
+        run_id = manifest.start_run(self.opt.command, dag.name, self.kind, self.workers)
+        self.run_id = run_id
+        self.manifest = manifest
+        summaries: list[StageSummary] = []
+        try:
+            with manifest:
+                for st in dag.stages:
+                    s = statics[st.name]
+                    manifest.put_document(s.code.digest, "code", s.code.files)
+                    manifest.put_document(s.params_digest, "params", s.params)
+                    manifest.put_document(s.env_digest, "env", s.env)
+            scans = self.ws.scan(dag, manifest)
+            for name, scan in scans.items():
+                if scan.memo_updates or scan.memo_removed:
+                    manifest.update_source_memo(name, scan.memo_updates, scan.memo_removed)
+            faults.checkpoint("after_scan")
+            avail = self.ws.source_availability(scans)
+            planner = Planner(manifest, set(self.ws.blobs.digests()), set(dag.sources), self.opt.clips,
+                              self.opt.retry_quarantined)
+            selected = dag.upstream(self.opt.stages) if self.opt.stages else dag.stages
+            for st in selected:
+                if self.stop:
+                    summaries.append(StageSummary(st.name, skipped="run stopped (--fail-fast)"))
+                    continue
+                t0 = time.perf_counter()
+                plan = planner.plan_stage(st, statics[st.name], params[st.name], avail)
+                summary = self._run_stage(plan, params[st.name], t0)
+                avail[st.name] = self._availability(plan, manifest)
+                manifest.record_stage(run_id, st.name, summary.executed, summary.cached, summary.fresh,
+                                      summary.failed, summary.seconds)
+                summaries.append(summary)
+        finally:
+            self._reset_executor()
+        result = RunSummary(run_id, summaries, self.failures, aborted=self.stop)
+        status = "ok" if result.ok else ("aborted" if self.stop else "failed")
+        manifest.finish_run(run_id, status, result.executed, sum(s.cached for s in summaries),
+                            sum(s.failed for s in summaries))
+        return result
+
+    def _availability(self, plan: StagePlan, manifest: Manifest) -> Availability:
+        out = Availability(digests=manifest.outputs(plan.stage.name))
+        for u in plan.units:
+            if u.unit in out.digests or (plan.stage.expand and any(c in out.digests for c, _ in u.previous_outputs)):
+                continue
+            if u.state in ("blocked", "quarantined", "missing", "stale"):
+                why = "quarantined" if u.state != "blocked" else f"blocked ({u.reason})"
+                for clip in ([c for c, _ in u.previous_outputs] if plan.stage.expand else [u.unit]):
+                    out.unavailable[clip] = why
+        return out
+
+    # -- one stage ---------------------------------------------------------------------------
+    def _run_stage(self, plan: StagePlan, params: Any, t0: float) -> StageSummary:
+        st = plan.stage
+        summary = StageSummary(st.name, skipped=plan.skipped)
+        manifest = self.manifest
+        stale = plan.by_state("stale")
+        up_to_date = len(plan.units) - len(stale)
+        self.reporter.stage_start(st.name, len(stale), up_to_date)
+        with manifest:
+            for unit in plan.removed:
+                manifest.drop_unit(st.name, unit)
+            summary.removed = len(plan.removed)
+            for u in plan.units:
+                if u.state == "fresh":
+                    summary.fresh += 1
+                elif u.state == "cached":
+                    manifest.set_head(st.name, u.unit, u.key, u.cached_outputs, self.run_id)
+                    summary.cached += 1
+                elif u.state == "quarantined":
+                    summary.quarantined += 1
+                elif u.state == "blocked":
+                    manifest.drop_unit(st.name, u.unit)
+                    summary.blocked += 1
+                elif u.state == "missing":
+                    self._fail(plan, u, "MissingInput", u.reason, "")
+                    summary.failed += 1
+        if stale:
+            self._execute(plan, stale, params, summary)
+        summary.seconds = time.perf_counter() - t0
+        self.reporter.stage_end(st.name, summary.counts())
+        return summary
+
+    def _fail(self, plan: StagePlan, u: UnitPlan, error_type: str, message: str, tb: str) -> None:
+        ports: dict[str, dict[str, str | None]] = {}
+        for port, clip, _, digest in u.lineage:
+            ports.setdefault(port, {})[clip] = digest
+        self.manifest.commit_failure(plan.stage.name, u.unit, u.key, self.run_id, error_type, message, tb,
+                                     {"ingredients": _ingredients(plan.static), "ports": ports})
+        self.failures.append((plan.stage.name, u.unit, f"{error_type}: {message}"))
+        if not self.keep_going:
+            self.stop = True
+
+    def _batch_size(self, n: int) -> int:
+        if self.batch_size:
+            return self.batch_size
+        return max(1, min(64, math.ceil(n / (self.workers * 4))))
+
+    def _execute(self, plan: StagePlan, stale: list[UnitPlan], params: Any, summary: StageSummary) -> None:
+        st: Stage = plan.stage
+        by_unit = {u.unit: u for u in stale}
+        size = self._batch_size(len(stale))
+        pending: list[list[UnitPlan]] = [stale[i:i + size] for i in range(0, len(stale), size)]
+        pending.reverse()  # pop() from the end keeps clip order
+        done: "queue.Queue[tuple[Future, list[UnitPlan]]]" = queue.Queue()
+        in_flight = 0
+        window = 1 if self.kind == "serial" else self.workers * 2
+
+        def submit(units: list[UnitPlan]) -> None:
+            batch = Batch(module=st.module, qualname=st.func.__qualname__, params=params,
+                          store=str(self.ws.store), python_path=self.ws.import_paths(),
+                          items=[Item(u.unit, u.key, u.inputs) for u in units])
+            future = self.executor().submit(run_batch, batch)
+            future.add_done_callback(lambda f, units=units: done.put((f, units)))
+
+        while pending or in_flight:
+            while pending and in_flight < window and not self.stop:
+                submit(pending.pop())
+                in_flight += 1
+            if in_flight == 0:
+                break
+            future, units = done.get()
+            in_flight -= 1
+            error = future.exception()
+            if error is not None:
+                self._worker_lost(plan, units, error, pending, summary)
+                continue
+            self._commit(plan, future.result(), by_unit, summary)
+
+    def _worker_lost(self, plan: StagePlan, units: list[UnitPlan], error: BaseException,
+                     pending: list[list[UnitPlan]], summary: StageSummary) -> None:
+        """A batch whose worker died: retry its units one by one; a unit that kills a worker
+        on its own is quarantined."""
+        if isinstance(error, BrokenProcessPool):
+            self._reset_executor()
+        if len(units) > 1:
+            pending.extend([u] for u in reversed(units))
+            return
+        with self.manifest:
+            self._fail(plan, units[0], "WorkerLost", f"worker died while processing this clip: "
+                                                     f"{type(error).__name__}: {error}", "")
+        summary.failed += 1
+        self.reporter.advance(plan.stage.name, 1)
+
+    def _commit(self, plan: StagePlan, results: list[ItemResult], by_unit: dict[str, UnitPlan],
+                summary: StageSummary) -> None:
+        st = plan.stage
+        faults.checkpoint("before_commit")
+        with self.manifest:
+            for res in results:
+                u = by_unit[res.unit]
+                clash = self.manifest.clip_owner(st.name, [c for c, *_ in res.outputs], res.unit) if st.expand else None
+                if res.ok and clash:
+                    self._fail(plan, u, "DuplicateClip", f"child clip {clash[0]!r} is already produced by "
+                                                         f"unit {clash[1]!r} of stage {st.name}", "")
+                    summary.failed += 1
+                elif res.ok:
+                    self.manifest.commit_success(ActionRecord(
+                        key=res.key, stage=st.name, unit=res.unit, stage_version=plan.static.version,
+                        code_digest=plan.static.code.digest, params_digest=plan.static.params_digest,
+                        env_digest=plan.static.env_digest, schema=plan.static.schema,
+                        schema_version=plan.static.schema_version, seconds=res.seconds,
+                        inputs=u.lineage, outputs=res.outputs), self.run_id)
+                    summary.executed += 1
+                else:
+                    self._fail(plan, u, res.error_type, res.message, res.traceback)
+                    summary.failed += 1
+        faults.checkpoint("after_commit")
+        self.reporter.advance(st.name, len(results))
+
+
+def run_workspace(ws: Workspace, options: RunOptions, reporter: Reporter) -> RunSummary:
+    """Take the store lock, run the DAG, release the lock."""
+    from .lock import StoreLock
+
+    dag = ws.load_dag(options.dag)
+    lock = StoreLock(ws.store)
+    lock.acquire(options.command, wait=options.wait)
+    try:
+        manifest = ws.manifest()
+        try:
+            return Runner(ws, options, reporter).run(dag, manifest)
+        finally:
+            manifest.close()
+    finally:
+        lock.release()

@@ -1,0 +1,49 @@
+"""``motionpipe init DIR``: a workspace folder with a commented ``pipeline.toml``."""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+from .config import CONFIG_NAME
+from .errors import ConfigError
+
+TEMPLATE = """\
+# motionpipe workspace configuration. Relative paths resolve against this file's folder.
+
+[store]
+path = ".motionpipe"        # blob store (cas/), manifest.sqlite and the run lock
+
+[executor]
+kind = "process"            # "process" (default, one BLAS/torch thread per worker) or "serial"
+workers = 0                 # 0 = one per CPU
+batch_size = 0              # clips per task; 0 = automatic
+
+[run]
+dag = "{dag}"
+keep_going = true           # quarantine failing clips and go on
+
+{sources}
+# [params.<stage>] tables set the declared parameters of a stage, e.g.
+# [params.center]
+# root_joint = 0
+"""
+
+
+def init_workspace(folder: Path, demo: bool = False, force: bool = False) -> Path:
+    """Write ``folder/pipeline.toml`` (and, with ``demo``, the demo clips it points at)."""
+    folder = folder.resolve()
+    config = folder / CONFIG_NAME
+    if config.exists() and not force:
+        raise ConfigError(f"{config} already exists (pass --force to overwrite)")
+    folder.mkdir(parents=True, exist_ok=True)
+    sources: dict[str, str] = {}
+    dag = ""
+    if demo:
+        module = importlib.import_module("dags.demo")
+        sources = module.example_workspace(folder)
+        dag = "demo"
+    lines = [f'[sources.{name}]\npath = "{path}"\n' for name, path in sorted(sources.items())]
+    text = TEMPLATE.format(dag=dag, sources="\n".join(lines) or "# [sources.<name>]\n# path = \"raw/<name>\"\n")
+    config.write_text(text, encoding="utf-8", newline="\n")
+    return config

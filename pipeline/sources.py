@@ -1,0 +1,89 @@
+"""Scanning source trees: clip id -> file, with content digests memoised by file identity.
+
+A file's digest is reused while its ``(size, mtime_ns, inode)`` is unchanged, so rescanning a
+large raw tree costs one ``stat`` per file. Changed and new files are hashed on a small thread
+pool (hashlib releases the GIL).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+from .dag import Source
+from .digest import file_sha256
+from .errors import SourceError
+
+
+@dataclass(frozen=True)
+class SourceFile:
+    """What a stage receives for a raw-source input: the file, never its parsed content."""
+
+    path: str  # absolute path
+    rel: str  # path relative to the source root (POSIX)
+    digest: str
+
+    def read_bytes(self) -> bytes:
+        with open(self.path, "rb") as f:
+            return f.read()
+
+
+@dataclass
+class ScanResult:
+    files: dict[str, SourceFile]  # clip id -> file, sorted by clip id
+    memo_updates: list[tuple[str, int, int, int, str]]  # (rel, size, mtime_ns, inode, digest)
+    memo_removed: list[str]
+    hashed: int
+
+
+def _walk(root: str, pattern: str) -> list[tuple[str, os.stat_result]]:
+    found: list[tuple[str, os.stat_result]] = []
+    stack = [""]
+    while stack:
+        rel_dir = stack.pop()
+        with os.scandir(os.path.join(root, rel_dir) if rel_dir else root) as it:
+            for entry in it:
+                rel = f"{rel_dir}/{entry.name}" if rel_dir else entry.name
+                if entry.is_dir():
+                    stack.append(rel)
+                elif entry.is_file() and fnmatch.fnmatchcase(rel, pattern):
+                    found.append((rel, entry.stat()))
+    found.sort(key=lambda item: item[0])
+    return found
+
+
+def scan_source(source: Source, root: Path, memo: dict[str, tuple[int, int, int, str]],
+                hash_threads: int = 4) -> ScanResult:
+    """List ``root`` for ``source`` and digest every file (memo hits are free)."""
+    if not root.is_dir():
+        raise SourceError(f"source {source.name!r}: {root} is not a folder")
+    listing = _walk(str(root), source.pattern)
+    digests: dict[str, str] = {}
+    to_hash: list[tuple[str, os.stat_result]] = []
+    for rel, st in listing:
+        hit = memo.get(rel)
+        if hit is not None and hit[:3] == (st.st_size, st.st_mtime_ns, st.st_ino):
+            digests[rel] = hit[3]
+        else:
+            to_hash.append((rel, st))
+    updates: list[tuple[str, int, int, int, str]] = []
+    if to_hash:
+        with ThreadPoolExecutor(max_workers=hash_threads) as pool:
+            hashed = pool.map(lambda item: file_sha256(os.path.join(root, item[0])), to_hash)
+            for (rel, st), digest in zip(to_hash, hashed):
+                digests[rel] = digest
+                updates.append((rel, st.st_size, st.st_mtime_ns, st.st_ino, digest))
+    files: dict[str, SourceFile] = {}
+    for rel, _ in listing:
+        clip = source.clip_id(rel)
+        if clip in files:
+            raise SourceError(f"source {source.name!r}: files {files[clip].rel} and {rel} "
+                              f"both map to clip id {clip!r}")
+        files[clip] = SourceFile(path=os.path.join(str(root), rel), rel=rel, digest=digests[rel])
+    present = {rel for rel, _ in listing}
+    removed = sorted(set(memo) - present)
+    return ScanResult(files=dict(sorted(files.items())), memo_updates=updates, memo_removed=removed,
+                      hashed=len(to_hash))

@@ -1,0 +1,152 @@
+"""What runs on a worker: load a batch's inputs from the blob store, call the stage, store outputs.
+
+Workers are stateless and never touch the manifest: they return digests, and the
+coordinator records them. Everything crossing the process boundary is plain data.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+import traceback
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Iterator
+
+from . import faults
+from .cas import BlobStore
+from .codec import decode, encode
+from .sources import SourceFile
+from .stage import GLOBAL_UNIT, Stage, load_stage
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+                    "VECLIB_MAXIMUM_THREADS", "BLIS_NUM_THREADS")
+
+# An input reference: ("blob", digest) | ("file", path, rel, digest) | ("none",) | ("clips", [(clip, ref), ...])
+Ref = tuple
+
+
+@dataclass
+class Item:
+    unit: str
+    key: str
+    inputs: dict[str, Ref]
+
+
+@dataclass
+class Batch:
+    module: str
+    qualname: str
+    params: Any  # the bound params dataclass instance (pickled by reference to its class)
+    store: str
+    python_path: list[str]
+    items: list[Item]
+
+
+@dataclass
+class ItemResult:
+    unit: str
+    key: str
+    ok: bool
+    seconds: float
+    outputs: list[tuple[str, str, int, str]] = field(default_factory=list)  # (clip, digest, nbytes, codec)
+    error_type: str = ""
+    message: str = ""
+    traceback: str = ""
+
+
+def init_worker() -> None:
+    """Process initialiser: one BLAS/OpenMP/torch thread per worker, set before numpy loads."""
+    for var in THREAD_VARIABLES:
+        os.environ[var] = "1"
+    limit_threads()
+
+
+def limit_threads() -> None:
+    """Pin libraries that are already imported to one thread."""
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
+class ClipInputs(Mapping):
+    """A global/group stage's view of one port: clip id -> value, sorted, loaded on access."""
+
+    def __init__(self, store: BlobStore, refs: list[tuple[str, Ref]]):
+        self._store = store
+        self._refs = dict(refs)
+        self._order = sorted(self._refs)
+
+    def __getitem__(self, clip: str) -> Any:
+        return _resolve(self._store, self._refs[clip])
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._order)
+
+    def __len__(self) -> int:
+        return len(self._order)
+
+    def digest(self, clip: str) -> str:
+        return self._refs[clip][-1]
+
+
+def _resolve(store: BlobStore, ref: Ref) -> Any:
+    kind = ref[0]
+    if kind == "blob":
+        return decode(store.get(ref[1]))
+    if kind == "file":
+        return SourceFile(path=ref[1], rel=ref[2], digest=ref[3])
+    if kind == "none":
+        return None
+    if kind == "clips":
+        return ClipInputs(store, ref[1])
+    raise ValueError(f"unknown input reference {ref!r}")
+
+
+def _outputs(stage: Stage, unit: str, value: Any) -> list[tuple[str, Any]]:
+    if not stage.expand:
+        return [(unit, value)]
+    if not isinstance(value, dict):
+        raise TypeError(f"expand stage {stage.name!r} must return a dict of child clip id -> value, "
+                        f"got {type(value).__name__}")
+    for child in value:
+        if not isinstance(child, str) or not child or child == GLOBAL_UNIT:
+            raise ValueError(f"expand stage {stage.name!r} returned an invalid child clip id {child!r}")
+    return sorted(value.items())
+
+
+def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemResult:
+    start = time.perf_counter()
+    try:
+        kwargs = {port: _resolve(store, ref) for port, ref in item.inputs.items()}
+        if "params" in stage.wants:
+            kwargs["params"] = params
+        if "clip_id" in stage.wants:
+            kwargs["clip_id"] = item.unit
+        if "group_id" in stage.wants:
+            kwargs["group_id"] = item.unit
+        value = stage.func(**kwargs)
+        produced = []
+        for clip, out in _outputs(stage, item.unit, value):
+            stage.output.validate(out)
+            data, codec = encode(out)
+            digest = store.put(data)
+            faults.checkpoint("after_blob_write")
+            produced.append((clip, digest, len(data), codec))
+        return ItemResult(item.unit, item.key, True, time.perf_counter() - start, outputs=produced)
+    except Exception as exc:  # a failing clip is quarantined, the run goes on
+        return ItemResult(item.unit, item.key, False, time.perf_counter() - start,
+                          error_type=type(exc).__name__, message=str(exc) or type(exc).__name__,
+                          traceback=traceback.format_exc())
+
+
+def run_batch(batch: Batch) -> list[ItemResult]:
+    """Execute every item of a batch; exceptions become failed results, never escape."""
+    for entry in batch.python_path:
+        if entry not in sys.path:
+            sys.path.insert(0, entry)
+    stage = load_stage(batch.module, batch.qualname)
+    limit_threads()
+    store = BlobStore(batch.store)
+    return [run_item(stage, batch.params, store, item) for item in batch.items]

@@ -1,0 +1,141 @@
+"""A workspace: a ``pipeline.toml``, its store, and the DAG it runs.
+
+Shared by every command: loads the config and DAG, binds params, computes each stage's
+static key, scans sources, and builds the planner's view of what exists.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .cas import BlobStore
+from .config import Config, find_config, load_config
+from .dag import Dag, load_dag
+from .environment import environment, environment_digest
+from .errors import ConfigError
+from .keys import StaticKey, static_key
+from .manifest import Manifest
+from .params import bind_params
+from .planner import Availability, Planner, StagePlan
+from .sources import ScanResult, scan_source
+
+
+@dataclass
+class Workspace:
+    config: Config
+
+    @classmethod
+    def open(cls, where: Path | str | None = None) -> "Workspace":
+        """Open the workspace whose ``pipeline.toml`` is ``where`` (a file or a folder) or above cwd."""
+        path = Path(where) if where is not None else Path.cwd()
+        config_path = path if path.is_file() else find_config(path)
+        return cls(load_config(config_path))
+
+    @property
+    def store(self) -> Path:
+        return self.config.store
+
+    @property
+    def blobs(self) -> BlobStore:
+        return BlobStore(self.store)
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.store / "manifest.sqlite"
+
+    def manifest(self, readonly: bool = False) -> Manifest:
+        if readonly and not self.manifest_path.exists():
+            raise ConfigError(f"{self.store}: no manifest yet (run 'motionpipe run' first)")
+        return Manifest(self.manifest_path, readonly=readonly)
+
+    def import_paths(self) -> list[str]:
+        paths = [str(p) for p in self.config.python_path]
+        for entry in reversed(paths):
+            if entry not in sys.path:
+                sys.path.insert(0, entry)
+        return paths
+
+    def load_dag(self, name: str | None = None) -> Dag:
+        spec = name or self.config.dag
+        if not spec:
+            raise ConfigError(f"{self.config.path.name}: run.dag is not set and no --dag was given")
+        self.import_paths()
+        dag = load_dag(spec)
+        for src in dag.sources:
+            if src not in self.config.sources:
+                raise ConfigError(f"{self.config.path.name}: sources.{src}.path is missing "
+                                  f"(DAG {dag.name!r} reads source {src!r})")
+        return dag
+
+    def bind_params(self, dag: Dag) -> dict[str, Any]:
+        name = self.config.path.name
+        for stage_name in self.config.params:
+            if stage_name not in dag.stage_map:
+                raise ConfigError(f"{name}: params.{stage_name}: DAG {dag.name!r} has no stage {stage_name!r} "
+                                  f"(stages: {', '.join(dag.stage_map)})")
+        bound: dict[str, Any] = {}
+        for st in dag.stages:
+            table = self.config.params.get(st.name, {})
+            if st.params is None:
+                if table:
+                    raise ConfigError(f"{name}: params.{st.name}: stage {st.name!r} takes no parameters")
+                bound[st.name] = None
+            else:
+                bound[st.name] = bind_params(st.params, table, f"{name}: params.{st.name}")
+        return bound
+
+    def static_keys(self, dag: Dag, params: dict[str, Any]) -> dict[str, StaticKey]:
+        env = environment(self.config.env_libraries)
+        env_d = environment_digest(env)
+        return {st.name: static_key(st, params[st.name], env, env_d) for st in dag.stages}
+
+    def scan(self, dag: Dag, manifest: Manifest) -> dict[str, ScanResult]:
+        return {name: scan_source(src, self.config.sources[name], manifest.source_memo(name))
+                for name, src in sorted(dag.sources.items())}
+
+    def source_availability(self, scans: dict[str, ScanResult]) -> dict[str, Availability]:
+        return {name: Availability(files=scan.files, is_source=True) for name, scan in scans.items()}
+
+
+def stage_availability(plan: StagePlan, avail: Availability | None = None) -> Availability:
+    """What a planned (not executed) stage will offer downstream: pending digests for stale units."""
+    from .planner import PENDING
+
+    out = avail or Availability()
+    for u in plan.units:
+        if u.state == "fresh":
+            out.digests.update(dict(u.previous_outputs))
+        elif u.state == "cached":
+            out.digests.update(dict(u.cached_outputs))
+        elif u.state == "stale":
+            if plan.stage.expand and not u.previous_outputs:
+                out.incomplete = True
+            for clip, _ in (u.previous_outputs if plan.stage.expand else [(u.unit, "")]):
+                out.digests[clip] = PENDING + u.key
+        else:  # quarantined, blocked, missing
+            for clip, _ in (u.previous_outputs if plan.stage.expand else [(u.unit, "")]):
+                out.unavailable[clip] = u.state if not u.reason else f"{u.state} ({u.reason})"
+    return out
+
+
+def plan_all(ws: Workspace, dag: Dag, stages: list[str] | None = None, clip_glob: str | None = None,
+             retry_quarantined: bool = False) -> list[StagePlan]:
+    """Dry-run planning of every selected stage (nothing is executed or written)."""
+    params = ws.bind_params(dag)
+    statics = ws.static_keys(dag, params)
+    manifest = ws.manifest() if not ws.manifest_path.exists() else ws.manifest(readonly=True)
+    try:
+        scans = ws.scan(dag, manifest)
+        avail = ws.source_availability(scans)
+        planner = Planner(manifest, set(ws.blobs.digests()), set(dag.sources), clip_glob, retry_quarantined)
+        plans = []
+        for st in (dag.upstream(stages) if stages else dag.stages):
+            plan = planner.plan_stage(st, statics[st.name], params[st.name], avail)
+            avail[st.name] = stage_availability(plan)
+            plans.append(plan)
+        return plans
+    finally:
+        manifest.close()

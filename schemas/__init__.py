@@ -1,0 +1,1 @@
+"""Record and tensor schemas, skeletons."""

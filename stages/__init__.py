@@ -1,0 +1,1 @@
+"""Stage code: small pure functions with declarations (see ``pipeline.stage``)."""
