@@ -155,6 +155,10 @@ class Manifest:
     def outputs(self, stage: str) -> dict[str, str]:
         return dict(self.db.execute("SELECT clip, digest FROM outputs WHERE stage=?", (stage,)))
 
+    def output_units(self, stage: str) -> list[tuple[str, str]]:
+        """(clip, unit) of every current output of a stage."""
+        return list(self.db.execute("SELECT clip, unit FROM outputs WHERE stage=?", (stage,)))
+
     def outputs_by_unit(self, stage: str) -> dict[str, list[tuple[str, str]]]:
         result: dict[str, list[tuple[str, str]]] = {}
         for clip, digest, unit in self.db.execute("SELECT clip, digest, unit FROM outputs WHERE stage=?", (stage,)):
@@ -212,19 +216,26 @@ class Manifest:
                                 [(source, *r) for r in rows])
             self.db.executemany("DELETE FROM source_files WHERE source=? AND rel=?", [(source, r) for r in removed])
 
-    def commit_success(self, rec: ActionRecord, run_id: int) -> None:
-        """Record an executed action and make it the unit's head (inside a transaction)."""
+    def commit_success(self, rec: ActionRecord, run_id: int) -> bool:
+        """Record an executed action and make it the unit's head (inside a transaction).
+
+        Returns False when the same key was executed before with different output bytes: the
+        stage is not deterministic (the new outputs replace the old).
+        """
         db = self.db
-        db.execute("INSERT OR IGNORE INTO actions VALUES(?,?,?,?,?,?,?,?,?,?,?)",
+        before = self.action_outputs(rec.key)
+        db.execute("INSERT OR REPLACE INTO actions VALUES(?,?,?,?,?,?,?,?,?,?,?)",
                    (rec.key, rec.stage, rec.unit, rec.stage_version, rec.code_digest, rec.params_digest,
                     rec.env_digest, rec.schema, rec.schema_version, run_id, rec.seconds))
         db.executemany("INSERT OR IGNORE INTO action_inputs VALUES(?,?,?,?,?)",
                        [(rec.key, port, clip, ref, digest) for port, clip, ref, digest in rec.inputs])
-        db.executemany("INSERT OR IGNORE INTO action_outputs VALUES(?,?,?)",
+        db.execute("DELETE FROM action_outputs WHERE key=?", (rec.key,))
+        db.executemany("INSERT INTO action_outputs VALUES(?,?,?)",
                        [(rec.key, clip, digest) for clip, digest, _, _ in rec.outputs])
         db.executemany("INSERT OR IGNORE INTO artifacts VALUES(?,?,?)",
                        [(digest, nbytes, codec) for _, digest, nbytes, codec in rec.outputs])
         self.set_head(rec.stage, rec.unit, rec.key, [(c, d) for c, d, _, _ in rec.outputs], run_id)
+        return not before or before == sorted((c, d) for c, d, _, _ in rec.outputs)
 
     def set_head(self, stage: str, unit: str, key: str, outputs: list[tuple[str, str]], run_id: int) -> None:
         db = self.db

@@ -31,8 +31,12 @@ class Availability:
     files: dict[str, SourceFile] = field(default_factory=dict)  # sources only
     digests: dict[str, str] = field(default_factory=dict)  # clip -> digest (or pending:...)
     unavailable: dict[str, str] = field(default_factory=dict)  # clip -> why (quarantined, blocked)
+    roots: dict[str, str] = field(default_factory=dict)  # clip -> the source clip it descends from
     incomplete: bool = False  # children of a stale expand unit are unknown until it runs
     is_source: bool = False
+
+    def root(self, clip: str) -> str:
+        return self.roots.get(clip, clip)
 
     def ref(self, clip: str) -> Ref:
         if self.is_source:
@@ -76,8 +80,11 @@ class Planner:
         self.clip_glob = clip_glob
         self.retry_quarantined = retry_quarantined
 
-    def _selected(self, unit: str) -> bool:
-        return self.clip_glob is None or fnmatch.fnmatchcase(unit, self.clip_glob)
+    def _selected(self, unit: str, root: str | None = None) -> bool:
+        """Whether ``--clips`` selects a unit: its own id or the source clip it descends from."""
+        if self.clip_glob is None:
+            return True
+        return fnmatch.fnmatchcase(unit, self.clip_glob) or (root is not None and fnmatch.fnmatchcase(root, self.clip_glob))
 
     # -- units and their inputs ---------------------------------------------------------
     def _clip_units(self, stage: Stage, avail: dict[str, Availability]) -> tuple[list[UnitPlan], dict[str, dict[str, str | None]]]:
@@ -93,7 +100,7 @@ class Planner:
                 broadcast[port] = (up.digests.get(GLOBAL_UNIT), up.unavailable.get(GLOBAL_UNIT, "not built"))
         clips = sorted(set(prim.files if prim.is_source else prim.digests) | set(prim.unavailable))
         for clip in clips:
-            if not self._selected(clip):
+            if not self._selected(clip, prim.root(clip)):
                 continue
             if clip in prim.unavailable:
                 units.append(UnitPlan(clip, "blocked", f"input {primary!r} from {stage.inputs[primary].ref}: "
@@ -196,7 +203,9 @@ class Planner:
                 continue
             self._classify(stage, static, u, head, digests[u.unit], known)
         present = {u.unit for u in units}
-        removed = sorted(unit for unit in heads if unit not in present and self._selected(unit))
+        prim_roots = avail[stage.inputs[stage.primary_port() or next(iter(stage.inputs))].ref].roots
+        removed = sorted(unit for unit in heads
+                         if unit not in present and self._selected(unit, prim_roots.get(unit)))
         return StagePlan(stage, static, units, removed)
 
     def _classify(self, stage: Stage, static: StaticKey, u: UnitPlan, head: Head | None,

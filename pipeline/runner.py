@@ -144,7 +144,7 @@ class Runner:
                 t0 = time.perf_counter()
                 plan = planner.plan_stage(st, statics[st.name], params[st.name], avail)
                 summary = self._run_stage(plan, params[st.name], t0)
-                avail[st.name] = self._availability(plan, manifest)
+                avail[st.name] = self._availability(plan, manifest, avail)
                 manifest.record_stage(run_id, st.name, summary.executed, summary.cached, summary.fresh,
                                       summary.failed, summary.seconds)
                 summaries.append(summary)
@@ -156,8 +156,13 @@ class Runner:
                             sum(s.failed for s in summaries))
         return result
 
-    def _availability(self, plan: StagePlan, manifest: Manifest) -> Availability:
+    def _availability(self, plan: StagePlan, manifest: Manifest,
+                      upstream: dict[str, Availability]) -> Availability:
         out = Availability(digests=manifest.outputs(plan.stage.name))
+        if plan.stage.granularity == "clip":
+            prim = upstream[plan.stage.inputs[plan.stage.primary_port()].ref]
+            for clip, unit in manifest.output_units(plan.stage.name):
+                out.roots[clip] = prim.root(unit)
         for u in plan.units:
             if u.unit in out.digests or (plan.stage.expand and any(c in out.digests for c, _ in u.previous_outputs)):
                 continue
@@ -273,13 +278,16 @@ class Runner:
                                                          f"unit {clash[1]!r} of stage {st.name}", "")
                     summary.failed += 1
                 elif res.ok:
-                    self.manifest.commit_success(ActionRecord(
+                    deterministic = self.manifest.commit_success(ActionRecord(
                         key=res.key, stage=st.name, unit=res.unit, stage_version=plan.static.version,
                         code_digest=plan.static.code.digest, params_digest=plan.static.params_digest,
                         env_digest=plan.static.env_digest, schema=plan.static.schema,
                         schema_version=plan.static.schema_version, seconds=res.seconds,
                         inputs=u.lineage, outputs=res.outputs), self.run_id)
                     summary.executed += 1
+                    if not deterministic:
+                        self.reporter.message(f"warning: stage {st.name} is not deterministic: {res.unit} "
+                                              f"gave different bytes for the same key {res.key[:12]}")
                 else:
                     self._fail(plan, u, res.error_type, res.message, res.traceback)
                     summary.failed += 1

@@ -100,11 +100,26 @@ class Workspace:
         return {name: Availability(files=scan.files, is_source=True) for name, scan in scans.items()}
 
 
-def stage_availability(plan: StagePlan, avail: Availability | None = None) -> Availability:
+def inherit_roots(plan: StagePlan, upstream: dict[str, Availability], out: Availability) -> None:
+    """Record which source clip each output of a clip stage descends from (for --clips)."""
+    st = plan.stage
+    if st.granularity != "clip":
+        return
+    prim = upstream[st.inputs[st.primary_port()].ref]
+    for u in plan.units:
+        root = prim.root(u.unit)
+        out.roots[u.unit] = root
+        for clip, _ in u.previous_outputs + u.cached_outputs:
+            out.roots[clip] = root
+
+
+def stage_availability(plan: StagePlan, upstream: dict[str, Availability],
+                       avail: Availability | None = None) -> Availability:
     """What a planned (not executed) stage will offer downstream: pending digests for stale units."""
     from .planner import PENDING
 
     out = avail or Availability()
+    inherit_roots(plan, upstream, out)
     for u in plan.units:
         if u.state == "fresh":
             out.digests.update(dict(u.previous_outputs))
@@ -134,7 +149,7 @@ def plan_all(ws: Workspace, dag: Dag, stages: list[str] | None = None, clip_glob
         plans = []
         for st in (dag.upstream(stages) if stages else dag.stages):
             plan = planner.plan_stage(st, statics[st.name], params[st.name], avail)
-            avail[st.name] = stage_availability(plan)
+            avail[st.name] = stage_availability(plan, avail)
             plans.append(plan)
         return plans
     finally:
