@@ -183,9 +183,9 @@ def test_source_change_reason_and_clip_filter(toy):
     assert reasons[("parse", "c1")] == "source changed"
     out = toy.run("--clips", "c1")
     ran = toy.executed()
-    # Clips derived from c1 (the expand stage's c1/part*) are selected with it.
-    assert ran == chain("c1") - {("labelled", "c1"), ("positive", "c1")} | {("labelled", "c1"), ("positive", "c1")}
-    assert ("square", "c1/part0") in ran
+    # Clips derived from c1 (the expand stage's c1/part*) are selected with it; the global
+    # stage is skipped, so offset uses the total it has.
+    assert ran == chain("c1") | {("offset", "c1/part0"), ("offset", "c1/part1")}
     assert not any(s in ("total", "bucket") for s, _ in ran)
     assert "c2" in {r["clip"] for r in toy.plan() if r["stage"] == "parse"}
     assert out.returncode == 0
