@@ -151,7 +151,7 @@ def cmd_explain(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     from .inspect import verify
 
-    problems, checked = verify(_workspace(args))
+    problems, checked = verify(_workspace(args), repair=args.repair)
     for p in problems:
         print(p)
     print(f"verified {checked} blobs: " + ("all OK" if not problems else f"{len(problems)} problem(s)"))
@@ -245,6 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_explain)
 
     p = sub.add_parser("verify", help="re-hash every blob and check every reference")
+    p.add_argument("--repair", action="store_true", help="delete corrupt blobs so the next run rebuilds them")
     p.set_defaults(func=cmd_verify)
 
     p = sub.add_parser("gc", help="delete blobs that no current output references")

@@ -110,8 +110,11 @@ def explain(ws: Workspace, target: str) -> dict[str, Any]:
         m.close()
 
 
-def verify(ws: Workspace) -> tuple[list[str], int]:
-    """Re-hash every blob; check every referenced output exists. Returns (problems, blobs checked)."""
+def verify(ws: Workspace, repair: bool = False) -> tuple[list[str], int]:
+    """Re-hash every blob; check every referenced output exists. Returns (problems, blobs checked).
+
+    With ``repair``, corrupt blobs are deleted (under the run lock) so the next run rebuilds them.
+    """
     blobs = ws.blobs
     problems: list[str] = []
     m = ws.manifest(readonly=True)
@@ -128,6 +131,11 @@ def verify(ws: Workspace) -> tuple[list[str], int]:
         if actual is not None:
             who = ", ".join(users.get(digest, [])[:3]) or "no current output"
             problems.append(f"CORRUPT {blobs.path(digest)}: bytes hash to {actual} (used by {who})")
+            if repair:
+                with StoreLock(ws.store) as lock:
+                    lock.acquire("motionpipe verify --repair")
+                    blobs.delete(digest)
+                problems[-1] += "; deleted, the next run rebuilds it"
     for digest, who in sorted(users.items()):
         if digest not in stored_set:
             problems.append(f"MISSING blob {digest} (used by {', '.join(who[:3])}); the next run rebuilds it")

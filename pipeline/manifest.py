@@ -68,7 +68,7 @@ CREATE INDEX IF NOT EXISTS source_files_digest ON source_files(digest);
 # Tables whose rows depend only on the inputs (two fresh builds must agree on them).
 CONTENT_TABLES = ("actions", "action_outputs", "action_inputs", "artifacts", "heads", "outputs",
                   "quarantine", "documents")
-RUN_METADATA_COLUMNS = ("seconds",)
+RUN_METADATA_COLUMNS = ("seconds", "run_id")
 
 
 def utc_now() -> str:

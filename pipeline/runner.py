@@ -223,47 +223,51 @@ class Runner:
         st: Stage = plan.stage
         by_unit = {u.unit: u for u in stale}
         size = self._batch_size(len(stale))
-        pending: list[list[UnitPlan]] = [stale[i:i + size] for i in range(0, len(stale), size)]
+        # (units, isolated): an isolated batch runs alone, to tell which clip kills a worker.
+        pending: list[tuple[list[UnitPlan], bool]] = [(stale[i:i + size], False)
+                                                      for i in range(0, len(stale), size)]
         pending.reverse()  # pop() from the end keeps clip order
-        done: "queue.Queue[tuple[Future, list[UnitPlan]]]" = queue.Queue()
+        done: "queue.Queue[tuple[Future, list[UnitPlan], bool]]" = queue.Queue()
         in_flight = 0
         window = 1 if self.kind == "serial" else self.workers * 2
 
-        def submit(units: list[UnitPlan]) -> None:
+        def submit(units: list[UnitPlan], isolated: bool) -> None:
             batch = Batch(module=st.module, qualname=st.func.__qualname__, params=params,
                           store=str(self.ws.store), python_path=self.ws.import_paths(),
                           items=[Item(u.unit, u.key, u.inputs) for u in units])
             future = self.executor().submit(run_batch, batch)
-            future.add_done_callback(lambda f, units=units: done.put((f, units)))
+            future.add_done_callback(lambda f: done.put((f, units, isolated)))
 
         while pending or in_flight:
-            while pending and in_flight < window and not self.stop:
-                submit(pending.pop())
+            while pending and not self.stop and in_flight < window:
+                units, isolated = pending[-1]
+                if isolated and in_flight:
+                    break
+                pending.pop()
+                submit(units, isolated)
                 in_flight += 1
+                if isolated:
+                    break
             if in_flight == 0:
                 break
-            future, units = done.get()
+            future, units, isolated = done.get()
             in_flight -= 1
             error = future.exception()
-            if error is not None:
-                self._worker_lost(plan, units, error, pending, summary)
+            if error is None:
+                self._commit(plan, future.result(), by_unit, summary)
                 continue
-            self._commit(plan, future.result(), by_unit, summary)
-
-    def _worker_lost(self, plan: StagePlan, units: list[UnitPlan], error: BaseException,
-                     pending: list[list[UnitPlan]], summary: StageSummary) -> None:
-        """A batch whose worker died: retry its units one by one; a unit that kills a worker
-        on its own is quarantined."""
-        if isinstance(error, BrokenProcessPool):
-            self._reset_executor()
-        if len(units) > 1:
-            pending.extend([u] for u in reversed(units))
-            return
-        with self.manifest:
-            self._fail(plan, units[0], "WorkerLost", f"worker died while processing this clip: "
-                                                     f"{type(error).__name__}: {error}", "")
-        summary.failed += 1
-        self.reporter.advance(plan.stage.name, 1)
+            # The worker died (or the executor failed): which clip caused it is unknown, so each
+            # clip of the batch is retried alone; one that fails alone is quarantined.
+            if isinstance(error, BrokenProcessPool):
+                self._reset_executor()
+            if isolated and len(units) == 1:
+                with self.manifest:
+                    self._fail(plan, units[0], "WorkerLost", "worker died while processing this clip: "
+                                                             f"{type(error).__name__}: {error}", "")
+                summary.failed += 1
+                self.reporter.advance(st.name, 1)
+            else:
+                pending.extend(([u], True) for u in reversed(units))
 
     def _commit(self, plan: StagePlan, results: list[ItemResult], by_unit: dict[str, UnitPlan],
                 summary: StageSummary) -> None:
