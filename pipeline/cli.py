@@ -32,6 +32,9 @@ def cmd_init(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from .worker import pin_thread_environment
+
+    pin_thread_environment()  # before any stage module loads numpy: serial runs match process runs
     from .progress import make_reporter
     from .runner import RunOptions, run_workspace
 

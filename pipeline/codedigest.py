@@ -2,7 +2,7 @@
 
 A stage's code digest covers the stage's own module and every module it imports, directly or
 not, that lives under the same code root (the folder holding its top-level package), except
-the engine itself. Sources are parsed, docstrings dropped and the AST dumped without line
+the engine itself and packages of other installed distributions. Sources are parsed, docstrings dropped and the AST dumped without line
 numbers, so comment, docstring and formatting edits leave the digest unchanged while any edit
 to a helper changes it.
 """
@@ -10,8 +10,9 @@ to a helper changes it.
 from __future__ import annotations
 
 import ast
-import os
+import functools
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 
 from .digest import digest_json, sha256_text
@@ -81,9 +82,22 @@ def _package_of(module_name: str, is_package: bool) -> str:
     return module_name if is_package else module_name.rpartition(".")[0]
 
 
+@functools.lru_cache(maxsize=1)
+def _distributions() -> dict[str, list[str]]:
+    return metadata.packages_distributions()
+
+
+def _other_distribution(top: str, own: str) -> bool:
+    """True when top-level package ``top`` belongs to an installed distribution other than the
+    stage's own (so a stage installed into site-packages never pulls numpy into its digest)."""
+    dists = _distributions().get(top)
+    return bool(dists) and set(dists) != set(_distributions().get(own) or [])
+
+
 def code_digest(module_name: str, module_file: str, exclude: tuple[str, ...] = (ENGINE_PACKAGE,)) -> CodeDigest:
     """Digest of a module and its transitive in-repo imports (see module docstring)."""
     root = code_root(module_name, module_file)
+    own = module_name.split(".")[0]
     files: dict[str, str] = {}
     queue: list[tuple[str, Path]] = [(module_name, Path(module_file).resolve())]
     seen: set[str] = set()
@@ -109,7 +123,8 @@ def code_digest(module_name: str, module_file: str, exclude: tuple[str, ...] = (
                 wanted.append(base)
             wanted.extend(f"{base}.{n}" if base else n for n in names if n != "*")
         for dotted in wanted:
-            if not dotted or dotted.split(".")[0] in exclude or dotted in seen:
+            top = dotted.split(".")[0]
+            if not dotted or top in exclude or dotted in seen or (top != own and _other_distribution(top, own)):
                 continue
             found = _module_file(root, dotted)
             if found is not None:
@@ -121,8 +136,3 @@ def code_digest(module_name: str, module_file: str, exclude: tuple[str, ...] = (
 def changed_files(old: dict[str, str], new: dict[str, str]) -> list[str]:
     """Relative paths whose normalised source differs between two digests (added/removed too)."""
     return sorted(p for p in set(old) | set(new) if old.get(p) != new.get(p))
-
-
-def relpath_for_display(path: str) -> str:
-    """Path as users see it in reasons (POSIX separators)."""
-    return path.replace(os.sep, "/")

@@ -56,10 +56,15 @@ class ItemResult:
     traceback: str = ""
 
 
-def init_worker() -> None:
-    """Process initialiser: one BLAS/OpenMP/torch thread per worker, set before numpy loads."""
+def pin_thread_environment() -> None:
+    """One BLAS/OpenMP thread: effective for libraries loaded after this call."""
     for var in THREAD_VARIABLES:
         os.environ[var] = "1"
+
+
+def init_worker() -> None:
+    """Process initialiser: one BLAS/OpenMP/torch thread per worker, set before numpy loads."""
+    pin_thread_environment()
     limit_threads()
 
 

@@ -151,3 +151,22 @@ def test_external_sigkill_of_a_process_executor_run(make_toy, delay):
     toy.run("--wait")
     assert toy.cli("verify").returncode == 0
     assert toy.outputs() == reference.outputs()
+
+
+def test_process_workers_run_one_thread_each(toy):
+    toy.run("--dag", "toydags:probe_dag", "--executor", "process", "--workers", "2")
+    import json as _json
+
+    from pipeline.codec import decode
+
+    reports = [decode(toy.blob(d).read_bytes()) for (s, _), d in toy.outputs().items() if s == "threads"]
+    assert len(reports) == 6
+    assert all(r == {"omp": "1", "mkl": "1", "torch": 1, "pid": 0} for r in reports), _json.dumps(reports)
+
+
+def test_serial_runs_are_pinned_to_one_thread_too(toy):
+    toy.run("--dag", "toydags:probe_dag", "--executor", "serial")
+    from pipeline.codec import decode
+
+    reports = [decode(toy.blob(d).read_bytes()) for (s, _), d in toy.outputs().items() if s == "threads"]
+    assert reports and all(r["omp"] == "1" and r["torch"] == 1 for r in reports)

@@ -189,3 +189,24 @@ def test_source_change_reason_and_clip_filter(toy):
     assert not any(s in ("total", "bucket") for s, _ in ran)
     assert "c2" in {r["clip"] for r in toy.plan() if r["stage"] == "parse"}
     assert out.returncode == 0
+
+
+def test_source_rescan_reuses_memoised_digests(toy):
+    from pipeline.manifest import Manifest
+    from pipeline.sources import scan_source
+    from pipeline.dag import Source
+
+    toy.run()
+    m = Manifest(toy.root / ".motionpipe" / "manifest.sqlite", readonly=True)
+    memo = m.source_memo("raw")
+    m.close()
+    assert len(memo) == 6
+    again = scan_source(Source("raw", pattern="*.txt"), toy.root / "raw", memo)
+    assert again.hashed == 0 and not again.memo_updates
+    import os
+
+    path = toy.root / "raw" / "c1.txt"
+    st = path.stat()
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 1000))  # touched, same bytes
+    touched = scan_source(Source("raw", pattern="*.txt"), toy.root / "raw", memo)
+    assert touched.hashed == 1 and touched.files["c1"].digest == memo["c1.txt"][3]

@@ -8,3 +8,7 @@ from toystages.split import split, square
 
 dag = Dag("toy", sources=[Source("raw", pattern="*.txt"), Source("meta", pattern="*.json")],
           stages=[parse, scale, split, square, total, offset, bucket, labelled, positive])
+
+from toystages.probe import threads  # noqa: E402
+
+probe_dag = Dag("probe", sources=[Source("raw", pattern="*.txt")], stages=[threads])
