@@ -125,7 +125,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 def cmd_explain(args: argparse.Namespace) -> int:
     from .inspect import explain
 
-    tree = explain(_workspace(args), args.target)
+    tree = explain(_workspace(args), args.target, full=args.json)
     if args.json:
         _print_json(tree)
         return 0

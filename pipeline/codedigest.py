@@ -87,9 +87,12 @@ def _distributions() -> dict[str, list[str]]:
     return metadata.packages_distributions()
 
 
-def _other_distribution(top: str, own: str) -> bool:
-    """True when top-level package ``top`` belongs to an installed distribution other than the
-    stage's own (so a stage installed into site-packages never pulls numpy into its digest)."""
+def _other_distribution(top: str, own: str, root: Path) -> bool:
+    """True when the code root is an installation folder (site-packages) and top-level package
+    ``top`` belongs to another distribution than the stage's own: a stage installed without
+    ``-e`` must not pull numpy into its digest. In a source tree everything under the root counts."""
+    if root.name not in ("site-packages", "dist-packages"):
+        return False
     dists = _distributions().get(top)
     return bool(dists) and set(dists) != set(_distributions().get(own) or [])
 
@@ -124,7 +127,7 @@ def code_digest(module_name: str, module_file: str, exclude: tuple[str, ...] = (
             wanted.extend(f"{base}.{n}" if base else n for n in names if n != "*")
         for dotted in wanted:
             top = dotted.split(".")[0]
-            if not dotted or top in exclude or dotted in seen or (top != own and _other_distribution(top, own)):
+            if not dotted or top in exclude or dotted in seen or (top != own and _other_distribution(top, own, root)):
                 continue
             found = _module_file(root, dotted)
             if found is not None:

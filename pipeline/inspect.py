@@ -11,7 +11,7 @@ from .lock import StoreLock
 from .workspace import Workspace
 
 _HEX = re.compile(r"^[0-9a-f]{8,64}$")
-SET_INPUTS_SHOWN = 2  # inputs followed per clip-set action (statistics, groups); --json has them all
+SET_INPUTS_SHOWN = 2  # inputs followed per clip-set action (statistics, groups) in text output
 
 
 def status(ws: Workspace) -> dict[str, Any]:
@@ -56,7 +56,7 @@ def _producer(db: Any, digest: str, stage: str | None) -> tuple[str, str, str, s
 
 
 def _node(db: Any, digest: str | None, ref: str | None, sources: set[str], seen: frozenset[str],
-          depth: int = 0) -> dict[str, Any]:
+          full: bool, depth: int = 0) -> dict[str, Any]:
     if digest is None:
         return {"kind": "none"}
     if ref in sources:
@@ -73,10 +73,10 @@ def _node(db: Any, digest: str | None, ref: str | None, sources: set[str], seen:
         return node
     rows = db.execute("SELECT port, clip, ref, digest FROM action_inputs WHERE key=? ORDER BY port, clip",
                       (key,)).fetchall()
-    shown = rows if len(rows) <= SET_INPUTS_SHOWN + 1 else rows[:SET_INPUTS_SHOWN]
+    shown = rows if full or len(rows) <= SET_INPUTS_SHOWN + 1 else rows[:SET_INPUTS_SHOWN]
     for port, in_clip, in_ref, in_digest in shown:
         node["inputs"].append({"port": port, "clip": in_clip,
-                               "node": _node(db, in_digest, in_ref, sources, seen | {key}, depth + 1)})
+                               "node": _node(db, in_digest, in_ref, sources, seen | {key}, full, depth + 1)})
     if len(shown) < len(rows):
         node["more_inputs"] = len(rows) - len(shown)
     return node
@@ -89,8 +89,11 @@ def _stages_in(node: dict[str, Any]) -> set[str]:
     return found
 
 
-def explain(ws: Workspace, target: str) -> dict[str, Any]:
-    """Lineage back to the source files, for a clip id (its most downstream outputs) or a digest."""
+def explain(ws: Workspace, target: str, full: bool = False) -> dict[str, Any]:
+    """Lineage back to the source files, for a clip id (its most downstream outputs) or a digest.
+
+    Clip-set actions (global, group) show their first inputs only unless ``full``.
+    """
     m = ws.manifest(readonly=True)
     try:
         db = m.db
@@ -101,7 +104,7 @@ def explain(ws: Workspace, target: str) -> dict[str, Any]:
             found = [(None, digest)] if digest else []
         if not found:
             raise MotionpipeError(f"no clip or digest {target!r} in {ws.manifest_path}")
-        trees = [_node(db, digest, stage, sources, frozenset()) for stage, digest in found]
+        trees = [_node(db, digest, stage, sources, frozenset(), full) for stage, digest in found]
         # Keep only the most downstream outputs: those no other tree already contains.
         inner = [_stages_in(t) - {t.get("stage")} for t in trees]
         roots = [t for t in trees if not any(t.get("stage") in s for s in inner)]

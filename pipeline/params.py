@@ -25,7 +25,7 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     if tp is Any:
         return value
     if origin is typing.Literal:
-        if value not in args:
+        if not any(value == a and type(value) is type(a) for a in args):
             raise ConfigError(f"{where} must be one of {', '.join(repr(a) for a in args)}, got {value!r}")
         return value
     if origin in (typing.Union, types.UnionType):
@@ -75,6 +75,10 @@ def bind_params(cls: type, table: dict[str, Any], where: str) -> Any:
     if unknown:
         known = ", ".join(sorted(fields)) or "none"
         raise ConfigError(f"{where}.{unknown[0]}: unknown parameter (known: {known})")
+    for name, f in fields.items():
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if required and name not in table:
+            raise ConfigError(f"{where}.{name}: required parameter is missing")
     values = {name: _coerce(value, hints[name], f"{where}.{name}") for name, value in table.items()}
     return cls(**values)
 

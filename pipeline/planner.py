@@ -270,7 +270,8 @@ class Planner:
                 if added or dropped or changed or (port_digests.get(port) or "").startswith(PENDING):
                     detail = ", ".join(f"{n} {w}" for n, w in ((changed, "changed"), (added, "added"),
                                                                (dropped, "removed")) if n)
-                    reasons.append(f"input from {inp.ref} changed" + (f" ({detail})" if detail else " (pending)"))
+                    kind = "source" if inp.ref in self.sources else "stage"
+                    reasons.append(f"input from {kind} {inp.ref} changed" + (f" ({detail})" if detail else " (pending)"))
         return "; ".join(reasons) or "key changed"
 
     def _input_reason(self, stage: Stage, port: str, unit: str) -> str:

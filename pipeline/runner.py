@@ -178,7 +178,7 @@ class Runner:
         summary = StageSummary(st.name, skipped=plan.skipped)
         manifest = self.manifest
         stale = plan.by_state("stale")
-        up_to_date = len(plan.units) - len(stale)
+        up_to_date = len(plan.by_state("fresh")) + len(plan.by_state("cached"))
         self.reporter.stage_start(st.name, len(stale), up_to_date)
         with manifest:
             for unit in plan.removed:

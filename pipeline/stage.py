@@ -102,8 +102,8 @@ def stage(*, name: str, version: str, inputs: Mapping[str, Input | str], output:
             raise DagError(f"{where}: expand=True needs granularity 'clip'")
         if (granularity == "group") != (group_by is not None):
             raise DagError(f"{where}: group_by is required for, and only for, granularity 'group'")
-        if params is not None and not dataclasses.is_dataclass(params):
-            raise DagError(f"{where}: params must be a dataclass")
+        if params is not None and not (isinstance(params, type) and dataclasses.is_dataclass(params)):
+            raise DagError(f"{where}: params must be a dataclass class (not an instance)")
         ports = {p: (i if isinstance(i, Input) else Input(i)) for p, i in inputs.items()}
         if not ports:
             raise DagError(f"{where}: a stage needs at least one input")

@@ -453,12 +453,25 @@ def test_bind_params_literal_of_ints():
         bind_params(LiteralInts, {"k": 4}, "params.s")
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: params._coerce checks Literal membership with ==, so "
-                                       "True/1.0 pass for Literal[1, 2, 3] (bool is accepted as int)")
 @pytest.mark.parametrize("value", [True, 1.0])
 def test_bind_params_literal_refuses_bool_and_float_for_int_choices(value):
     with pytest.raises(ConfigError, match=r"params\.s\.k"):
         bind_params(LiteralInts, {"k": value}, "params.s")
+
+
+@dataclasses.dataclass(frozen=True)
+class RequiredParams:
+    n: int
+    label: str = "x"
+
+
+def test_bind_params_required_field_given():
+    assert bind_params(RequiredParams, {"n": 4}, "params.center") == RequiredParams(n=4)
+
+
+def test_bind_params_missing_required_field_is_config_error():
+    with pytest.raises(ConfigError, match=r"params\.center\.n"):
+        bind_params(RequiredParams, {}, "params.center")
 
 
 # =========================================================================================
@@ -654,9 +667,37 @@ def test_code_digest_excludes_engine_package(tree):
     assert tree.digest() == before
 
 
-def test_code_digest_excludes_engine_package_unless_asked(tree):
-    cd = code_digest("pkgx.a", str(tree.root / "pkgx" / "a.py"), exclude=())
-    assert {"pipeline/__init__.py", "pipeline/stage.py", "pipeline/digest.py"} <= set(cd.files)
+def test_code_digest_exclude_parameter(tmp_path):
+    t = Tree(tmp_path / "code")
+    t.write("labstages/__init__.py", "")
+    t.write("labstages/a.py", "import zzlib.core\nfrom labstages import b\n")
+    t.write("labstages/b.py", "B = 1\n")
+    t.write("zzlib/__init__.py", "")
+    t.write("zzlib/core.py", "C = 1\n")
+    path = str(t.root / "labstages" / "a.py")
+    assert set(code_digest("labstages.a", path).files) == {
+        "labstages/__init__.py", "labstages/a.py", "labstages/b.py", "zzlib/__init__.py", "zzlib/core.py"}
+    excluded = code_digest("labstages.a", path, exclude=("pipeline", "zzlib"))
+    assert set(excluded.files) == {"labstages/__init__.py", "labstages/a.py", "labstages/b.py"}
+    t.write("zzlib/core.py", "C = 2\n")
+    assert code_digest("labstages.a", path, exclude=("pipeline", "zzlib")) == excluded
+
+
+def test_code_digest_follows_local_package_named_like_an_installed_one(tmp_path):
+    from importlib import metadata
+
+    if "schemas" not in metadata.packages_distributions():
+        pytest.skip("motionpipe is not installed here, so no distribution provides 'schemas'")
+    t = Tree(tmp_path / "code")
+    t.write("labstages/__init__.py", "")
+    t.write("labstages/a.py", "from schemas import motion\n")
+    t.write("schemas/__init__.py", "")
+    t.write("schemas/motion.py", "FPS = 30\n")
+    path = str(t.root / "labstages" / "a.py")
+    before = code_digest("labstages.a", path)
+    assert "schemas/motion.py" in before.files
+    t.write("schemas/motion.py", "FPS = 60\n")
+    assert code_digest("labstages.a", path).digest != before.digest
 
 
 def test_code_digest_ignores_comments(tree):
@@ -675,6 +716,7 @@ def test_code_digest_ignores_docstrings(tree):
                .replace('"""Stage module a."""', '"""Another module docstring\n\nwith several lines."""'))
     tree.write("pkgx/rel.py", '"""Brand new docstring."""\nVALUE = 1\n')
     tree.write("pkgx/deep.py", 'def twice(x):\n    """New function docstring."""\n    return 2 * x\n')
+    assert tree.read("pkgx/a.py") != textwrap.dedent(A_SRC)
     assert tree.digest() == before
 
 
@@ -683,6 +725,7 @@ def test_code_digest_ignores_blank_lines_and_formatting(tree):
     tree.write("pkgx/a.py", "\n\n\n" + textwrap.dedent(A_SRC).replace("\n\n\ndef run", "\ndef run")
                .replace("return helpers.double(x) + rel.VALUE", "return (helpers.double(x)\n\n            + rel.VALUE)") + "\n\n\n")
     tree.write("pkgx/deep.py", "\n\ndef twice( x ):\n\n    return 2*x\n\n")
+    assert tree.read("pkgx/a.py") != textwrap.dedent(A_SRC)
     assert tree.digest() == before
 
 
@@ -1040,8 +1083,6 @@ def test_stage_declaration_errors(kwargs, func, expected):
     assert f"stage {args['name']!r}" in str(exc.value)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: stage.py checks params with dataclasses.is_dataclass(), which is "
-                                       "also true for an instance; the instance is later called as a class")
 def test_stage_params_instance_is_refused():
     with pytest.raises(DagError, match=r"params must be a dataclass"):
         stage(name="center", version="1", inputs={"x": "raw"}, output=ANY_JSON,
@@ -1091,7 +1132,7 @@ def test_dag_self_cycle():
 
 def test_dag_longer_cycle_behind_valid_stage():
     stages = [_st("a", {"x": "raw"}), _st("b", {"x": "a", "y": "d"}), _st("c", {"x": "b"}), _st("d", {"x": "c"})]
-    with pytest.raises(DagError, match=r"cycle .*b -> d -> c -> b|cycle .*b -> .*-> b"):
+    with pytest.raises(DagError, match=r"^dag 'd': cycle b -> d -> c -> b$"):
         Dag("d", sources=[RAW], stages=stages)
 
 
