@@ -7,8 +7,8 @@ partial blob is never visible under its digest. Blobs are immutable and deduplic
 from __future__ import annotations
 
 import hashlib
+import itertools
 import os
-import tempfile
 from pathlib import Path
 from typing import Iterator
 
@@ -22,26 +22,38 @@ class BlobStore:
         self.root = Path(root)
         self.cas = self.root / "cas"
         self.tmp = self.root / "tmp"
+        self._cas = str(self.cas)
+        self._tmp = str(self.tmp)
+        self._made: set[str] = set()  # prefix folders known to exist
+        self._count = itertools.count()
 
     def ensure(self) -> None:
         self.cas.mkdir(parents=True, exist_ok=True)
         self.tmp.mkdir(parents=True, exist_ok=True)
 
+    def _path(self, digest: str) -> str:
+        return os.path.join(self._cas, digest[:2], digest)
+
     def path(self, digest: str) -> Path:
-        return self.cas / digest[:2] / digest
+        return Path(self._path(digest))
 
     def exists(self, digest: str) -> bool:
-        return self.path(digest).is_file()
+        return os.path.isfile(self._path(digest))
 
     def put(self, data: bytes) -> str:
         """Store bytes; return their digest. Atomic and idempotent."""
         digest = hashlib.sha256(data).hexdigest()
-        final = self.path(digest)
-        if final.is_file():
+        final = self._path(digest)
+        if os.path.isfile(final):
             return digest
-        final.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(dir=self.tmp, prefix=digest[:16] + ".")
+        prefix = digest[:2]
+        if prefix not in self._made:
+            os.makedirs(os.path.join(self._cas, prefix), exist_ok=True)
+            os.makedirs(self._tmp, exist_ok=True)
+            self._made.add(prefix)
+        # Unique among concurrent writers: pid + a per-process counter.
+        tmp_name = os.path.join(self._tmp, f"{digest[:16]}.{os.getpid()}.{next(self._count)}")
+        fd = os.open(tmp_name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         try:
             with os.fdopen(fd, "wb") as f:
                 f.write(data)
@@ -58,7 +70,8 @@ class BlobStore:
 
     def get(self, digest: str) -> bytes:
         try:
-            return self.path(digest).read_bytes()
+            with open(self._path(digest), "rb") as f:
+                return f.read()
         except FileNotFoundError:
             raise FileNotFoundError(f"blob {digest} is missing from {self.cas}") from None
 

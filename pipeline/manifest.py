@@ -55,6 +55,7 @@ CREATE TABLE IF NOT EXISTS heads(
 CREATE TABLE IF NOT EXISTS outputs(
   stage TEXT NOT NULL, clip TEXT NOT NULL, digest TEXT NOT NULL, unit TEXT NOT NULL, PRIMARY KEY(stage, clip));
 CREATE INDEX IF NOT EXISTS outputs_clip ON outputs(clip);
+CREATE INDEX IF NOT EXISTS outputs_unit ON outputs(stage, unit);
 CREATE TABLE IF NOT EXISTS quarantine(
   stage TEXT NOT NULL, unit TEXT NOT NULL, key TEXT NOT NULL, run_id INTEGER NOT NULL, error_type TEXT NOT NULL,
   message TEXT NOT NULL, traceback TEXT NOT NULL, inputs TEXT NOT NULL, PRIMARY KEY(stage, unit));

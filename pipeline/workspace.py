@@ -141,7 +141,8 @@ def plan_all(ws: Workspace, dag: Dag, stages: list[str] | None = None, clip_glob
     """Dry-run planning of every selected stage (nothing is executed or written)."""
     params = ws.bind_params(dag)
     statics = ws.static_keys(dag, params)
-    manifest = ws.manifest() if not ws.manifest_path.exists() else ws.manifest(readonly=True)
+    # Before the first run there is no manifest: plan against an empty in-memory one (writes nothing).
+    manifest = ws.manifest(readonly=True) if ws.manifest_path.exists() else Manifest(":memory:")
     try:
         scans = ws.scan(dag, manifest)
         avail = ws.source_availability(scans)

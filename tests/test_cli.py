@@ -152,3 +152,35 @@ def test_demo_workspace_runs_then_is_a_noop(tmp_path):
     assert first.returncode == 0, first.stderr
     second = motionpipe("-C", ws, "run")
     assert "no-op" in second.stdout
+
+
+def test_plan_before_the_first_run_writes_nothing(toy):
+    rows = toy.plan()
+    assert rows and not (toy.root / ".motionpipe").exists()
+
+
+def test_progress_bars_on_a_terminal(toy):
+    """On a TTY, run draws rich bars with clips/s; piped, it prints plain lines."""
+    import os
+    import pty
+
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "-C", str(toy.root), "run"], stdout=slave,
+                            stderr=slave, cwd=REPO, env={**os.environ, "COLUMNS": "120", "TERM": "xterm"})
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 65536)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=60)
+    os.close(master)
+    screen = b"".join(chunks).decode("utf-8", "replace")
+    assert proc.returncode == 0
+    assert "clips/s" in screen and "━" in screen  # rich's bar glyph
+    piped = toy.cli("run")
+    assert "━" not in piped.stderr
