@@ -144,40 +144,6 @@ def remove_tree(path: Path) -> None:
     shutil.rmtree(path, ignore_errors=True)
 
 
-# -- engine workaround ------------------------------------------------------------------------
-WORKAROUND_INDEX = "bench_outputs_stage_unit"
-
-
-def add_outputs_unit_index(manifest_path: Path) -> None:
-    """Create the manifest (engine DDL) plus an index on ``outputs(stage, unit)``.
-
-    Workaround for a quadratic build: ``Manifest.set_head`` runs
-    ``DELETE FROM outputs WHERE stage=? AND unit=?`` on every commit, and the only index that
-    starts with ``stage`` is the primary key ``(stage, clip)``, so each commit scans every
-    output row of the stage. Opt-in only (``--index-workaround``), so the default figures are
-    the engine's own.
-    """
-    from pipeline.manifest import Manifest
-
-    manifest = Manifest(manifest_path)
-    try:
-        manifest.db.execute(f"CREATE INDEX IF NOT EXISTS {WORKAROUND_INDEX} ON outputs(stage, unit)")
-    finally:
-        manifest.close()
-
-
-def drop_outputs_unit_index(manifest_path: Path) -> None:
-    """Remove the workaround index again (so a timed plan sees the engine's own schema)."""
-    import sqlite3
-
-    db = sqlite3.connect(manifest_path)
-    try:
-        db.execute(f"DROP INDEX IF EXISTS {WORKAROUND_INDEX}")
-        db.commit()
-    finally:
-        db.close()
-
-
 # -- timing -----------------------------------------------------------------------------------
 class TimingReporter(Reporter):
     """Silent reporter that timestamps stage starts and every committed batch."""

@@ -17,9 +17,6 @@ the first batch came back, so it leaves out the spawn-pool start-up; ``in-item``
 time a worker spent inside ``run_item`` (load inputs, call, validate, encode, write the blob),
 read back from the manifest (``actions.seconds``), so ``steady - in-item`` is roughly
 dispatch + IPC + commit. With 2 stages, "clips/s" figures count actions.
-
-``--index-workaround`` adds an ``outputs(stage, unit)`` index to each fresh manifest, which
-removes the engine's O(outputs of the stage) scan per commit (see bench/_toy.py).
 """
 
 from __future__ import annotations
@@ -80,9 +77,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--workers", default="1,2", help="process-executor worker counts, comma-separated (default 1,2)")
     p.add_argument("--no-serial", action="store_true", help="skip the serial reference run")
     p.add_argument("--no-batch1", action="store_true", help="skip the batch-size-1 run")
-    p.add_argument("--index-workaround", action="store_true",
-                   help="add an outputs(stage, unit) index to each fresh manifest before its run: "
-                   "sidesteps the engine's O(outputs of the stage) DELETE per commit; off by default")
     p.add_argument("--dir", help="parent folder of the temporary workspaces "
                    "(default /dev/shm when it has room, else the system temp folder)")
     p.add_argument("--keep", action="store_true", help="keep the temporary workspaces (their path is printed)")
@@ -108,8 +102,6 @@ def run_one(root: Path, cfg: Config, args: argparse.Namespace) -> Result:
     ws_dir.mkdir()
     _toy.write_toml(ws_dir, code="../code", raw="../raw", executor=cfg.executor, workers=cfg.workers)
     ws = Workspace.open(ws_dir)
-    if args.index_workaround:
-        _toy.add_outputs_unit_index(ws.manifest_path)
     reporter = _toy.TimingReporter()
     options = RunOptions(executor=cfg.executor, workers=cfg.workers, batch_size=cfg.batch_size,
                          command=f"bench {cfg.slug}")
@@ -150,8 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         _toy.write_code(root / "code", args.stages)
         _toy.write_sources(root / "raw", args.clips)
         print(f"workspaces under {root}: {args.clips} clips x {args.stages} trivial clip stage"
-              f"{'s' * (args.stages > 1)}, fresh store per run"
-              f"{'; outputs(stage, unit) index workaround' if args.index_workaround else ''}")
+              f"{'s' * (args.stages > 1)}, fresh store per run")
         results: list[Result] = []
         for cfg in configs:
             res = run_one(root, cfg, args)

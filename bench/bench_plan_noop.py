@@ -51,9 +51,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                    help="executor of the populating build (default serial)")
     p.add_argument("--build-workers", type=int, default=2, help="workers of a process build (default 2)")
     p.add_argument("--build-batch-size", type=int, default=1000, help="batch size of the build (default 1000)")
-    p.add_argument("--index-workaround", action="store_true",
-                   help="build with an extra outputs(stage, unit) index (dropped before the plans): "
-                   "sidesteps the engine's quadratic per-commit DELETE; off by default")
     p.add_argument("-q", "--quiet", action="store_true", help="no build progress lines on stderr")
     return p.parse_args(argv)
 
@@ -67,13 +64,9 @@ def build(ws_dir: Path, args: argparse.Namespace) -> float:
     reporter = Reporter() if args.quiet else LineReporter(every=15.0)
     options = RunOptions(executor=args.build_executor, workers=args.build_workers,
                          batch_size=args.build_batch_size, command="bench build")
-    if args.index_workaround:
-        _toy.add_outputs_unit_index(ws.manifest_path)
     t0 = time.perf_counter()
     summary = run_workspace(ws, options, reporter)
     seconds = time.perf_counter() - t0
-    if args.index_workaround:
-        _toy.drop_outputs_unit_index(ws.manifest_path)
     expected = args.clips * args.stages
     if not summary.ok or summary.executed != expected:
         raise SystemExit(f"build failed: ok={summary.ok} executed={summary.executed} (expected {expected}); "
@@ -82,12 +75,19 @@ def build(ws_dir: Path, args: argparse.Namespace) -> float:
 
 
 def check_fresh(plans: list) -> tuple[int, dict[str, int], int]:
-    """(pairs planned, counts by state, units removed)."""
+    """(pairs planned, counts by state, units removed).
+
+    Up-to-date units are either ``UnitPlan``s with state "fresh" in ``StagePlan.units`` or, in
+    engines with the no-op fast path, plain ids in ``StagePlan.fresh_units``; both are counted.
+    """
     counts: dict[str, int] = {}
     pairs = removed = 0
     for p in plans:
-        pairs += len(p.units)
+        fast = len(getattr(p, "fresh_units", ()))
+        pairs += len(p.units) + fast
         removed += len(p.removed)
+        if fast:
+            counts["fresh"] = counts.get("fresh", 0) + fast
         for u in p.units:
             counts[u.state] = counts.get(u.state, 0) + 1
         if p.skipped:
@@ -149,8 +149,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             _toy.make_workspace(ws_dir, args.clips, args.stages)
             print(f"wrote {args.clips} source files in {_toy.fmt_s(time.perf_counter() - t0)}")
-            print(f"building ({args.build_executor} executor, batch size {args.build_batch_size}"
-                  f"{', outputs(stage, unit) index workaround' if args.index_workaround else ''}) ...", flush=True)
+            print(f"building ({args.build_executor} executor, batch size {args.build_batch_size}) ...", flush=True)
             build_s = build(ws_dir, args)
             actions = args.clips * args.stages
             print(f"build: {actions} actions in {build_s:.1f} s ({actions / build_s:.0f} actions/s, "
@@ -169,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
             plans = plan_all(ws, dag)
             times.append(time.perf_counter() - t0)
         pairs, counts, removed = check_fresh(plans)
-        clips = len(plans[0].units) if plans else 0
+        clips = len(plans[0].units) + len(getattr(plans[0], "fresh_units", ())) if plans else 0
         n_stages = len(plans)
         print(f"in-process plan_all x{args.repeat}: " + ", ".join(f"{t:.3f}" for t in times) +
               f" s -> best {min(times):.3f} s, median {_toy.median(times):.3f} s")

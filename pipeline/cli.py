@@ -87,7 +87,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         _print_json(rows)
         return 0
     for p in plans:
-        counts: dict[str, int] = {}
+        counts: dict[str, int] = {"fresh": len(p.fresh_units)} if p.fresh_units else {}
         for u in p.units:
             counts[u.state] = counts.get(u.state, 0) + 1
         if p.removed:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
-from pathlib import PurePosixPath
 from typing import Callable, Iterable
 
 from .errors import ConfigError, DagError
@@ -18,9 +17,13 @@ from .stage import Stage
 
 
 def default_clip_id(rel_path: str) -> str:
-    """Clip id of a source file: its relative POSIX path without the last suffix."""
-    path = PurePosixPath(rel_path)
-    return str(path.with_suffix("")) if path.suffix else str(path)
+    """Clip id of a source file: its relative POSIX path without the last suffix
+    (``a/b.tar.gz`` -> ``a/b.tar``; ``.hidden`` and ``name.`` keep their dot)."""
+    head, _, name = rel_path.rpartition("/")
+    dot = name.rfind(".")
+    if 0 < dot < len(name) - 1:
+        name = name[:dot]
+    return f"{head}/{name}" if head else name
 
 
 @dataclass(frozen=True)

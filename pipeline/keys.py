@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import sys
 from dataclasses import dataclass
 from typing import Any
@@ -54,9 +55,18 @@ def static_key(stage: Stage, params: Any, env: dict[str, Any], env_digest: str) 
                      schema_version=stage.output.version)
 
 
+_SAFE = re.compile(r"[A-Za-z0-9 _./:+=@#,;~!$%&()*\[\]{}<>?^|-]*")
+
+
+def quote(text: str) -> str:
+    """``text`` as a canonical JSON string (fast for the common plain-ASCII ids)."""
+    if _SAFE.fullmatch(text):
+        return f'"{text}"'
+    return json.dumps(text, ensure_ascii=False)
+
+
 def unit_key(static_digest: str, unit: str, port_digests: dict[str, str | None]) -> str:
     """The action key of one unit; equal to ``digest_json`` of the documented dict, built fast."""
-    inputs = ",".join(f"{json.dumps(p, ensure_ascii=False)}:{json.dumps(port_digests[p])}"
-                      for p in sorted(port_digests))
-    text = f'{{"inputs":{{{inputs}}},"static":"{static_digest}","unit":{json.dumps(unit, ensure_ascii=False)}}}'
+    inputs = ",".join(f"{quote(p)}:{json.dumps(port_digests[p])}" for p in sorted(port_digests))
+    text = f'{{"inputs":{{{inputs}}},"static":"{static_digest}","unit":{quote(unit)}}}'
     return hashlib.sha256(text.encode("utf-8")).hexdigest()

@@ -25,7 +25,7 @@ import json
 import sqlite3
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, NamedTuple
 
 SCHEMA_VERSION = "1"
 
@@ -76,8 +76,7 @@ def utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
-@dataclass(frozen=True)
-class Head:
+class Head(NamedTuple):
     key: str
     status: str  # "ok" | "quarantined"
 
@@ -151,7 +150,7 @@ class Manifest:
     # -- reads used by the planner -----------------------------------------------------
     def heads(self, stage: str) -> dict[str, Head]:
         rows = self.db.execute("SELECT unit, key, status FROM heads WHERE stage=?", (stage,))
-        return {u: Head(k, s) for u, k, s in rows}
+        return {u: Head(k, s) for u, k, s in rows}  # NamedTuple: cheap for millions of rows
 
     def outputs(self, stage: str) -> dict[str, str]:
         return dict(self.db.execute("SELECT clip, digest FROM outputs WHERE stage=?", (stage,)))

@@ -9,13 +9,16 @@ change). ``motionpipe plan`` plans every stage at once: inputs still to be rebui
 
 from __future__ import annotations
 
+import contextlib
 import fnmatch
+import gc
+import hashlib
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Iterator
 
 from .codedigest import changed_files
 from .digest import merkle_root
-from .keys import StaticKey, unit_key
+from .keys import StaticKey, quote, unit_key
 from .manifest import Head, Manifest
 from .sources import SourceFile
 from .stage import GLOBAL_UNIT, Stage
@@ -45,6 +48,34 @@ class Availability:
         return ("blob", self.digests[clip])
 
 
+@contextlib.contextmanager
+def paused_gc() -> Iterator[None]:
+    """No cyclic GC while planning: millions of small acyclic objects would trigger it for nothing."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def derived_roots(stage: Stage, upstream: dict[str, Availability], children: dict[str, str]) -> dict[str, str]:
+    """The source clip each output of ``stage`` descends from (used by ``--clips``).
+
+    A 1 -> 1 stage keeps its input's clip ids, so it shares the upstream mapping; an expand stage
+    adds each child (``children``: child clip -> its unit); global and group outputs have none.
+    """
+    if stage.granularity != "clip":
+        return {}
+    prim = upstream[stage.inputs[stage.primary_port()].ref]
+    if not stage.expand:
+        return prim.roots
+    roots = dict(prim.roots)
+    roots.update((child, prim.root(unit)) for child, unit in children.items())
+    return roots
+
+
 @dataclass
 class UnitPlan:
     unit: str
@@ -59,11 +90,17 @@ class UnitPlan:
 
 @dataclass
 class StagePlan:
+    """One stage's plan. Up-to-date units are kept apart, as plain ids and digests (the no-op
+    path of a large dataset must stay cheap); ``units`` holds everything else."""
+
     stage: Stage
     static: StaticKey
     units: list[UnitPlan]
     removed: list[str]
     skipped: str = ""
+    fresh_units: list[str] = field(default_factory=list)
+    fresh_outputs: dict[str, str] = field(default_factory=dict)  # output clip -> digest
+    fresh_parents: dict[str, str] = field(default_factory=dict)  # expand stages: child clip -> unit
 
     def by_state(self, state: str) -> list[UnitPlan]:
         return [u for u in self.units if u.state == state]
@@ -87,7 +124,22 @@ class Planner:
         return fnmatch.fnmatchcase(unit, self.clip_glob) or (root is not None and fnmatch.fnmatchcase(root, self.clip_glob))
 
     # -- units and their inputs ---------------------------------------------------------
-    def _clip_units(self, stage: Stage, avail: dict[str, Availability]) -> tuple[list[UnitPlan], dict[str, dict[str, str | None]]]:
+    def _fresh_lookup(self, stage: Stage, avail: dict[str, Availability]) -> list[tuple[str, Any, bool]]:
+        """Per port in key order: (JSON-quoted port name, its clip -> digest mapping, is source)."""
+        table = []
+        for port in sorted(stage.inputs):
+            inp = stage.inputs[port]
+            up = avail[inp.ref]
+            if inp.broadcast:
+                table.append((quote(port), up.digests.get(GLOBAL_UNIT), False))
+            else:
+                table.append((quote(port), up.files if up.is_source else up.digests, up.is_source))
+        return table
+
+    def _clip_units(self, stage: Stage, static: StaticKey, avail: dict[str, Availability],
+                    stage_plan: StagePlan, heads: dict[str, Head],
+                    outputs: dict[str, list[tuple[str, str]]] | dict[str, str]
+                    ) -> tuple[list[UnitPlan], dict[str, dict[str, str | None]]]:
         primary = stage.primary_port()
         assert primary is not None
         prim = avail[stage.inputs[primary].ref]
@@ -99,9 +151,40 @@ class Planner:
                 up = avail[inp.ref]
                 broadcast[port] = (up.digests.get(GLOBAL_UNIT), up.unavailable.get(GLOBAL_UNIT, "not built"))
         clips = sorted(set(prim.files if prim.is_source else prim.digests) | set(prim.unavailable))
+        lookup = self._fresh_lookup(stage, avail)
+        blocked = set().union(*(avail[i.ref].unavailable for i in stage.inputs.values()))
+        blobs, expand, static_prefix = self.blobs, stage.expand, f'"static":"{static.digest}","unit":'
         for clip in clips:
-            if not self._selected(clip, prim.root(clip)):
+            if self.clip_glob is not None and not self._selected(clip, prim.root(clip)):
                 continue
+            if clip not in blocked:  # fast path: an up-to-date unit costs one hash and a few lookups
+                parts = []
+                for qport, table, is_source in lookup:
+                    if table is None or isinstance(table, str):
+                        digest = table
+                    else:
+                        found = table.get(clip)
+                        digest = found.digest if is_source and found is not None else found
+                    if digest is None:
+                        break
+                    parts.append(f'{qport}:"{digest}"')
+                else:
+                    key = hashlib.sha256(f'{{"inputs":{{{",".join(parts)}}},{static_prefix}{quote(clip)}}}'
+                                         .encode()).hexdigest()
+                    head = heads.get(clip)
+                    if head is not None and head.key == key and head.status == "ok":
+                        out = outputs.get(clip)
+                        if expand:
+                            if out and all(d in blobs for _, d in out):
+                                stage_plan.fresh_units.append(clip)
+                                for child, d in out:
+                                    stage_plan.fresh_outputs[child] = d
+                                    stage_plan.fresh_parents[child] = clip
+                                continue
+                        elif out in blobs:
+                            stage_plan.fresh_units.append(clip)
+                            stage_plan.fresh_outputs[clip] = out
+                            continue
             if clip in prim.unavailable:
                 units.append(UnitPlan(clip, "blocked", f"input {primary!r} from {stage.inputs[primary].ref}: "
                                                        f"{prim.unavailable[clip]}"))
@@ -179,14 +262,19 @@ class Planner:
 
     # -- classification ------------------------------------------------------------------
     def plan_stage(self, stage: Stage, static: StaticKey, params: Any, avail: dict[str, Availability]) -> StagePlan:
+        plan = StagePlan(stage, static, [], [])
+        if stage.granularity != "clip" and self.clip_glob is not None:
+            plan.skipped = f"{stage.granularity} stage skipped with --clips"
+            return plan
+        heads = self.manifest.heads(stage.name)
+        single = stage.granularity == "clip" and not stage.expand
+        outputs_single = self.manifest.outputs(stage.name) if single else {}
+        outputs = self.manifest.outputs_by_unit(stage.name) if not single else {}
         if stage.granularity == "clip":
-            units, digests = self._clip_units(stage, avail)
+            units, digests = self._clip_units(stage, static, avail, plan, heads,
+                                              outputs_single if single else outputs)
         else:
             units, digests = self._set_units(stage, params, avail)
-            if self.clip_glob is not None:
-                return StagePlan(stage, static, [], [], skipped=f"{stage.granularity} stage skipped with --clips")
-        heads = self.manifest.heads(stage.name)
-        outputs = self.manifest.outputs_by_unit(stage.name)
         keyed = [u for u in units if u.state in ("", "missing")]
         for u in keyed:
             u.key = unit_key(static.digest, u.unit, digests[u.unit])
@@ -194,7 +282,10 @@ class Planner:
         known = self.manifest.known_actions(unknown) if unknown else set()
         for u in units:
             head = heads.get(u.unit)
-            u.previous_outputs = outputs.get(u.unit, [])
+            if single:
+                u.previous_outputs = [(u.unit, outputs_single[u.unit])] if u.unit in outputs_single else []
+            else:
+                u.previous_outputs = outputs.get(u.unit, [])
             if u.state == "missing":
                 if head is not None and head.key == u.key and head.status == "quarantined" and not self.retry_quarantined:
                     u.state, u.reason = "quarantined", f"quarantined earlier: {u.reason}"
@@ -203,10 +294,12 @@ class Planner:
                 continue
             self._classify(stage, static, u, head, digests[u.unit], known)
         present = {u.unit for u in units}
+        present.update(plan.fresh_units)
         prim_roots = avail[stage.inputs[stage.primary_port() or next(iter(stage.inputs))].ref].roots
-        removed = sorted(unit for unit in heads
-                         if unit not in present and self._selected(unit, prim_roots.get(unit)))
-        return StagePlan(stage, static, units, removed)
+        plan.removed = sorted(unit for unit in heads
+                              if unit not in present and self._selected(unit, prim_roots.get(unit)))
+        plan.units = units
+        return plan
 
     def _classify(self, stage: Stage, static: StaticKey, u: UnitPlan, head: Head | None,
                   port_digests: dict[str, str | None], known: set[str]) -> None:

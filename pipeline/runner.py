@@ -22,7 +22,7 @@ from .dag import Dag
 from .executors import make_executor
 from .keys import StaticKey
 from .manifest import ActionRecord, Manifest
-from .planner import Availability, Planner, StagePlan, UnitPlan
+from .planner import Availability, Planner, StagePlan, UnitPlan, derived_roots, paused_gc
 from .progress import Reporter
 from .stage import Stage
 from .worker import Batch, Item, ItemResult, run_batch
@@ -142,7 +142,8 @@ class Runner:
                     summaries.append(StageSummary(st.name, skipped="run stopped (--fail-fast)"))
                     continue
                 t0 = time.perf_counter()
-                plan = planner.plan_stage(st, statics[st.name], params[st.name], avail)
+                with paused_gc():
+                    plan = planner.plan_stage(st, statics[st.name], params[st.name], avail)
                 summary = self._run_stage(plan, params[st.name], t0)
                 avail[st.name] = self._availability(plan, manifest, avail)
                 manifest.record_stage(run_id, st.name, summary.executed, summary.cached, summary.fresh,
@@ -158,17 +159,17 @@ class Runner:
 
     def _availability(self, plan: StagePlan, manifest: Manifest,
                       upstream: dict[str, Availability]) -> Availability:
-        out = Availability(digests=manifest.outputs(plan.stage.name))
-        if plan.stage.granularity == "clip":
-            prim = upstream[plan.stage.inputs[plan.stage.primary_port()].ref]
-            for clip, unit in manifest.output_units(plan.stage.name):
-                out.roots[clip] = prim.root(unit)
+        """What an executed stage offers downstream: its committed outputs, and why others are missing."""
+        st = plan.stage
+        out = Availability(digests=manifest.outputs(st.name))
+        children = dict(manifest.output_units(st.name)) if st.expand else {}
+        out.roots = derived_roots(st, upstream, children)
         for u in plan.units:
-            if u.unit in out.digests or (plan.stage.expand and any(c in out.digests for c, _ in u.previous_outputs)):
+            if u.unit in out.digests or (st.expand and any(c in out.digests for c, _ in u.previous_outputs)):
                 continue
             if u.state in ("blocked", "quarantined", "missing", "stale"):
                 why = "quarantined" if u.state != "blocked" else f"blocked ({u.reason})"
-                for clip in ([c for c, _ in u.previous_outputs] if plan.stage.expand else [u.unit]):
+                for clip in ([c for c, _ in u.previous_outputs] if st.expand else [u.unit]):
                     out.unavailable[clip] = why
         return out
 
@@ -178,8 +179,9 @@ class Runner:
         summary = StageSummary(st.name, skipped=plan.skipped)
         manifest = self.manifest
         stale = plan.by_state("stale")
-        up_to_date = len(plan.by_state("fresh")) + len(plan.by_state("cached"))
+        up_to_date = len(plan.fresh_units) + len(plan.by_state("fresh")) + len(plan.by_state("cached"))
         self.reporter.stage_start(st.name, len(stale), up_to_date)
+        summary.fresh = len(plan.fresh_units)
         with manifest:
             for unit in plan.removed:
                 manifest.drop_unit(st.name, unit)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import fnmatch
 import os
+import re
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,7 @@ class ScanResult:
 
 
 def _walk(root: str, pattern: str) -> list[tuple[str, os.stat_result]]:
+    match = re.compile(fnmatch.translate(pattern)).match
     found: list[tuple[str, os.stat_result]] = []
     stack = [""]
     while stack:
@@ -49,7 +51,7 @@ def _walk(root: str, pattern: str) -> list[tuple[str, os.stat_result]]:
                 rel = f"{rel_dir}/{entry.name}" if rel_dir else entry.name
                 if entry.is_dir():
                     stack.append(rel)
-                elif entry.is_file() and fnmatch.fnmatchcase(rel, pattern):
+                elif entry.is_file() and match(rel):
                     found.append((rel, entry.stat()))
     found.sort(key=lambda item: item[0])
     return found
@@ -77,12 +79,14 @@ def scan_source(source: Source, root: Path, memo: dict[str, tuple[int, int, int,
                 digests[rel] = digest
                 updates.append((rel, st.st_size, st.st_mtime_ns, st.st_ino, digest))
     files: dict[str, SourceFile] = {}
+    base = str(root)
+    clip_id = source.clip_id
     for rel, _ in listing:
-        clip = source.clip_id(rel)
+        clip = clip_id(rel)
         if clip in files:
             raise SourceError(f"source {source.name!r}: files {files[clip].rel} and {rel} "
                               f"both map to clip id {clip!r}")
-        files[clip] = SourceFile(path=os.path.join(str(root), rel), rel=rel, digest=digests[rel])
+        files[clip] = SourceFile(f"{base}/{rel}", rel, digests[rel])
     present = {rel for rel, _ in listing}
     removed = sorted(set(memo) - present)
     return ScanResult(files=dict(sorted(files.items())), memo_updates=updates, memo_removed=removed,

@@ -19,7 +19,7 @@ from .errors import ConfigError
 from .keys import StaticKey, static_key
 from .manifest import Manifest
 from .params import bind_params
-from .planner import Availability, Planner, StagePlan
+from .planner import PENDING, Availability, Planner, StagePlan, derived_roots, paused_gc
 from .sources import ScanResult, scan_source
 
 
@@ -93,35 +93,22 @@ class Workspace:
         return {st.name: static_key(st, params[st.name], env, env_d) for st in dag.stages}
 
     def scan(self, dag: Dag, manifest: Manifest) -> dict[str, ScanResult]:
-        return {name: scan_source(src, self.config.sources[name], manifest.source_memo(name))
-                for name, src in sorted(dag.sources.items())}
+        with paused_gc():
+            return {name: scan_source(src, self.config.sources[name], manifest.source_memo(name))
+                    for name, src in sorted(dag.sources.items())}
 
     def source_availability(self, scans: dict[str, ScanResult]) -> dict[str, Availability]:
         return {name: Availability(files=scan.files, is_source=True) for name, scan in scans.items()}
 
 
-def inherit_roots(plan: StagePlan, upstream: dict[str, Availability], out: Availability) -> None:
-    """Record which source clip each output of a clip stage descends from (for --clips)."""
-    st = plan.stage
-    if st.granularity != "clip":
-        return
-    prim = upstream[st.inputs[st.primary_port()].ref]
-    for u in plan.units:
-        root = prim.root(u.unit)
-        out.roots[u.unit] = root
-        for clip, _ in u.previous_outputs + u.cached_outputs:
-            out.roots[clip] = root
-
-
-def stage_availability(plan: StagePlan, upstream: dict[str, Availability],
-                       avail: Availability | None = None) -> Availability:
+def stage_availability(plan: StagePlan, upstream: dict[str, Availability]) -> Availability:
     """What a planned (not executed) stage will offer downstream: pending digests for stale units."""
-    from .planner import PENDING
-
-    out = avail or Availability()
-    inherit_roots(plan, upstream, out)
+    out = Availability(digests=dict(plan.fresh_outputs))
+    children = dict(plan.fresh_parents)
     for u in plan.units:
-        if u.state == "fresh":
+        outputs = u.cached_outputs if u.state == "cached" else u.previous_outputs
+        children.update((clip, u.unit) for clip, _ in outputs)
+        if u.state == "fresh":  # global and group units
             out.digests.update(dict(u.previous_outputs))
         elif u.state == "cached":
             out.digests.update(dict(u.cached_outputs))
@@ -133,6 +120,7 @@ def stage_availability(plan: StagePlan, upstream: dict[str, Availability],
         else:  # quarantined, blocked, missing
             for clip, _ in (u.previous_outputs if plan.stage.expand else [(u.unit, "")]):
                 out.unavailable[clip] = u.state if not u.reason else f"{u.state} ({u.reason})"
+    out.roots = derived_roots(plan.stage, upstream, children)
     return out
 
 
@@ -148,10 +136,11 @@ def plan_all(ws: Workspace, dag: Dag, stages: list[str] | None = None, clip_glob
         avail = ws.source_availability(scans)
         planner = Planner(manifest, set(ws.blobs.digests()), set(dag.sources), clip_glob, retry_quarantined)
         plans = []
-        for st in (dag.upstream(stages) if stages else dag.stages):
-            plan = planner.plan_stage(st, statics[st.name], params[st.name], avail)
-            avail[st.name] = stage_availability(plan, avail)
-            plans.append(plan)
+        with paused_gc():
+            for st in (dag.upstream(stages) if stages else dag.stages):
+                plan = planner.plan_stage(st, statics[st.name], params[st.name], avail)
+                avail[st.name] = stage_availability(plan, avail)
+                plans.append(plan)
         return plans
     finally:
         manifest.close()
