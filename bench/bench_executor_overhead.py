@@ -1,7 +1,8 @@
 """Benchmark: per-action overhead of the executors on trivial clip stages (clips/s, us/action).
 
 Not a test: it prints figures. Every configuration builds a fresh workspace (own
-``pipeline.toml`` and store; the generated stage code and raw clips are shared) from scratch:
+``pipeline.toml`` and store; the generated stage code and raw clips are shared) from scratch,
+``--repeat`` times (default 3; the median run is shown):
 
     serial                     reference: no processes, no pickling
     process, 1 worker          automatic batch size
@@ -75,6 +76,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--clips", type=int, default=2000, help="number of clips (default 2000)")
     p.add_argument("--stages", type=int, default=1, choices=[1, 2], help="chained trivial clip stages (default 1)")
     p.add_argument("--workers", default="1,2", help="process-executor worker counts, comma-separated (default 1,2)")
+    p.add_argument("--repeat", type=int, default=3, help="runs per configuration, each in a fresh workspace; "
+                   "the median (by steady rate) is reported (default 3)")
     p.add_argument("--no-serial", action="store_true", help="skip the serial reference run")
     p.add_argument("--no-batch1", action="store_true", help="skip the batch-size-1 run")
     p.add_argument("--dir", help="parent folder of the temporary workspaces "
@@ -94,11 +97,11 @@ def median_item_seconds(manifest_path: Path) -> float:
     return _toy.median(seconds) if seconds else 0.0
 
 
-def run_one(root: Path, cfg: Config, args: argparse.Namespace) -> Result:
+def run_one(root: Path, cfg: Config, args: argparse.Namespace, attempt: int) -> Result:
     from pipeline.runner import RunOptions, run_workspace
     from pipeline.workspace import Workspace
 
-    ws_dir = root / f"ws-{cfg.slug}"
+    ws_dir = root / f"ws-{cfg.slug}-{attempt}"
     ws_dir.mkdir()
     _toy.write_toml(ws_dir, code="../code", raw="../raw", executor=cfg.executor, workers=cfg.workers)
     ws = Workspace.open(ws_dir)
@@ -135,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_batch1 and worker_counts:
         configs.append(Config("process", max(worker_counts), 1))
 
-    need = _toy.estimate_bytes(args.clips, args.stages) * len(configs)
+    need = _toy.estimate_bytes(args.clips, args.stages) * len(configs) * max(1, args.repeat)
     base = _toy.pick_base_dir(args.dir, need)
     root = _toy.make_temp_dir(base, "motionpipe-bench-exec-")
     try:
@@ -144,12 +147,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"workspaces under {root}: {args.clips} clips x {args.stages} trivial clip stage"
               f"{'s' * (args.stages > 1)}, fresh store per run")
         results: list[Result] = []
+        print(f"each configuration runs {args.repeat}x; shown: the run with the median steady rate "
+              f"[steady range over the runs]")
         for cfg in configs:
-            res = run_one(root, cfg, args)
+            runs = sorted((run_one(root, cfg, args, i) for i in range(args.repeat)), key=lambda r: r.steady_rate)
+            res = runs[len(runs) // 2]
             results.append(res)
             auto = f" (auto = {res.batch_seen})" if cfg.batch_size is None else ""
+            spread = f" [{runs[0].steady_rate:.0f}-{runs[-1].steady_rate:.0f}]" if len(runs) > 1 else ""
             print(f"  {cfg.label + auto:<42} end-to-end {res.wall:6.2f} s {res.rate:7.0f} actions/s "
-                  f"{per_action_us(res.rate):6.0f} us/action | steady {res.steady_rate:7.0f} actions/s "
+                  f"{per_action_us(res.rate):6.0f} us/action | steady {res.steady_rate:7.0f} actions/s{spread} "
                   f"{per_action_us(res.steady_rate):6.0f} us/action | start-up {res.startup:5.2f} s | "
                   f"in-item {res.item_us:4.0f} us", flush=True)
 

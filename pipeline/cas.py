@@ -79,10 +79,20 @@ class BlobStore:
         """Every stored digest (one directory listing per prefix folder)."""
         if not self.cas.is_dir():
             return
-        for prefix in os.scandir(self.cas):
-            if prefix.is_dir():
-                for entry in os.scandir(prefix.path):
-                    yield entry.name
+        for prefix in sorted(os.listdir(self._cas)):
+            folder = os.path.join(self._cas, prefix)
+            if os.path.isdir(folder):
+                yield from os.listdir(folder)
+
+    def digest_set(self) -> set[str]:
+        """Every stored digest as a set, built at C speed (one listdir per prefix folder)."""
+        found: set[str] = set()
+        if self.cas.is_dir():
+            for prefix in os.listdir(self._cas):
+                folder = os.path.join(self._cas, prefix)
+                if os.path.isdir(folder):
+                    found.update(os.listdir(folder))
+        return found
 
     def verify(self, digest: str) -> str | None:
         """Re-hash one blob; return the actual digest when it differs, else None."""

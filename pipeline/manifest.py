@@ -16,6 +16,7 @@ Tables
   quarantine(stage, unit, key, run_id, error_type, message, traceback, inputs)
   documents(digest, kind, body)                             -- code maps, params, env JSON
   source_files(source, rel, size, mtime_ns, inode, digest)  -- content-hash memo
+  stage_state(stage, static, inputs, clips, digests, parents) -- no-op shortcut of clip stages
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import Any, Iterable, NamedTuple
 
 SCHEMA_VERSION = "1"
+SEPARATOR = "\x1f"  # joins clip ids in packed reads and stage_state
 
 _DDL = """
 CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -64,6 +66,9 @@ CREATE TABLE IF NOT EXISTS source_files(
   source TEXT NOT NULL, rel TEXT NOT NULL, size INTEGER NOT NULL, mtime_ns INTEGER NOT NULL,
   inode INTEGER NOT NULL, digest TEXT NOT NULL, PRIMARY KEY(source, rel));
 CREATE INDEX IF NOT EXISTS source_files_digest ON source_files(digest);
+CREATE TABLE IF NOT EXISTS stage_state(
+  stage TEXT PRIMARY KEY, static TEXT NOT NULL, inputs TEXT NOT NULL, clips TEXT NOT NULL,
+  digests TEXT NOT NULL, parents TEXT NOT NULL);
 """
 
 # Tables whose rows depend only on the inputs (two fresh builds must agree on them).
@@ -148,12 +153,56 @@ class Manifest:
                             (run_id, stage, executed, cached, fresh, failed, seconds))
 
     # -- reads used by the planner -----------------------------------------------------
+    def _pairs(self, table: str, a: str, b: str, where: str, args: tuple[Any, ...]) -> dict[str, str]:
+        """``{a: b}`` over matching rows, fetched as one concatenated string: one Python object per
+        value instead of one row tuple, which is what keeps a no-op plan over millions of rows fast."""
+        try:
+            count, packed = self.db.execute(
+                f"SELECT count(*), group_concat({a} || char(31) || {b}, char(31)) FROM {table} WHERE {where}",
+                args).fetchone()
+        except sqlite3.DataError:  # longer than SQLite's string limit: row by row
+            packed, count = None, -1
+        if count == 0:
+            return {}
+        if packed is not None:
+            parts = packed.split(SEPARATOR)
+            if len(parts) == 2 * count:  # no value contained the separator
+                it = iter(parts)
+                return dict(zip(it, it))
+        return dict(self.db.execute(f"SELECT {a}, {b} FROM {table} WHERE {where}", args))
+
+    def stage_state(self, stage: str) -> tuple[str, str, list[str], list[str], list[str]] | None:
+        """The recorded clean state of a clip stage: (static digest, input fingerprint, output
+        clips, their digests, their units). Any later change to the stage's heads deletes it."""
+        row = self.db.execute("SELECT static, inputs, clips, digests, parents FROM stage_state WHERE stage=?",
+                              (stage,)).fetchone()
+        if row is None:
+            return None
+        static, inputs, clips, digests, parents = row
+        split = (lambda text: text.split(SEPARATOR) if text else [])
+        return static, inputs, split(clips), split(digests), split(parents)
+
+    def put_stage_state(self, stage: str, static: str, inputs: str, outputs: dict[str, str],
+                        parents: dict[str, str] | None) -> None:
+        clips = sorted(outputs)
+        if any(SEPARATOR in c for c in clips) or (parents and any(SEPARATOR in u for u in parents.values())):
+            return
+        with self:
+            self.db.execute("INSERT OR REPLACE INTO stage_state VALUES(?,?,?,?,?,?)",
+                            (stage, static, inputs, SEPARATOR.join(clips), SEPARATOR.join(outputs[c] for c in clips),
+                             SEPARATOR.join(parents[c] for c in clips) if parents else ""))
+
+    def head_keys(self, stage: str) -> dict[str, str]:
+        """unit -> key of the stage's heads with status ok."""
+        return self._pairs("heads", "unit", "key", "stage=? AND status='ok'", (stage,))
+
     def heads(self, stage: str) -> dict[str, Head]:
         rows = self.db.execute("SELECT unit, key, status FROM heads WHERE stage=?", (stage,))
         return {u: Head(k, s) for u, k, s in rows}  # NamedTuple: cheap for millions of rows
 
     def outputs(self, stage: str) -> dict[str, str]:
-        return dict(self.db.execute("SELECT clip, digest FROM outputs WHERE stage=?", (stage,)))
+        """clip -> digest of the stage's current outputs."""
+        return self._pairs("outputs", "clip", "digest", "stage=?", (stage,))
 
     def output_units(self, stage: str) -> list[tuple[str, str]]:
         """(clip, unit) of every current output of a stage."""
@@ -239,6 +288,7 @@ class Manifest:
 
     def set_head(self, stage: str, unit: str, key: str, outputs: list[tuple[str, str]], run_id: int) -> None:
         db = self.db
+        db.execute("DELETE FROM stage_state WHERE stage=?", (stage,))
         db.execute("INSERT OR REPLACE INTO heads VALUES(?,?,?,?,?)", (stage, unit, key, "ok", run_id))
         db.execute("DELETE FROM outputs WHERE stage=? AND unit=?", (stage, unit))
         db.executemany("INSERT INTO outputs VALUES(?,?,?,?)", [(stage, c, d, unit) for c, d in outputs])
@@ -247,6 +297,7 @@ class Manifest:
     def commit_failure(self, stage: str, unit: str, key: str, run_id: int, error_type: str, message: str,
                        traceback: str, inputs: dict[str, Any]) -> None:
         db = self.db
+        db.execute("DELETE FROM stage_state WHERE stage=?", (stage,))
         db.execute("INSERT OR REPLACE INTO heads VALUES(?,?,?,?,?)", (stage, unit, key, "quarantined", run_id))
         db.execute("DELETE FROM outputs WHERE stage=? AND unit=?", (stage, unit))
         db.execute("INSERT OR REPLACE INTO quarantine VALUES(?,?,?,?,?,?,?,?)",
@@ -263,6 +314,7 @@ class Manifest:
         return None
 
     def drop_unit(self, stage: str, unit: str) -> None:
+        self.db.execute("DELETE FROM stage_state WHERE stage=?", (stage,))
         self.db.execute("DELETE FROM heads WHERE stage=? AND unit=?", (stage, unit))
         self.db.execute("DELETE FROM outputs WHERE stage=? AND unit=?", (stage, unit))
         self.db.execute("DELETE FROM quarantine WHERE stage=? AND unit=?", (stage, unit))

@@ -19,7 +19,7 @@ from typing import Any, Iterator
 from .codedigest import changed_files
 from .digest import merkle_root
 from .keys import StaticKey, quote, unit_key
-from .manifest import Head, Manifest
+from .manifest import SEPARATOR, Head, Manifest
 from .sources import SourceFile
 from .stage import GLOBAL_UNIT, Stage
 from .worker import Ref
@@ -37,9 +37,18 @@ class Availability:
     roots: dict[str, str] = field(default_factory=dict)  # clip -> the source clip it descends from
     incomplete: bool = False  # children of a stale expand unit are unknown until it runs
     is_source: bool = False
+    _source_digests: dict[str, str] | None = None
 
     def root(self, clip: str) -> str:
         return self.roots.get(clip, clip)
+
+    def digest_map(self) -> dict[str, str]:
+        """clip -> content digest (for sources, built once from the file table)."""
+        if not self.is_source:
+            return self.digests
+        if self._source_digests is None:
+            self._source_digests = {clip: f.digest for clip, f in self.files.items()}
+        return self._source_digests
 
     def ref(self, clip: str) -> Ref:
         if self.is_source:
@@ -101,6 +110,7 @@ class StagePlan:
     fresh_units: list[str] = field(default_factory=list)
     fresh_outputs: dict[str, str] = field(default_factory=dict)  # output clip -> digest
     fresh_parents: dict[str, str] = field(default_factory=dict)  # expand stages: child clip -> unit
+    fingerprint: str | None = None  # of a clip stage's whole input (see Planner.input_fingerprint)
 
     def by_state(self, state: str) -> list[UnitPlan]:
         return [u for u in self.units if u.state == state]
@@ -113,6 +123,7 @@ class Planner:
                  retry_quarantined: bool = False):
         self.manifest = manifest
         self.sources = sources
+        self._quoted: dict[str, str] = {}  # clip id -> its JSON string, shared by all stages
         self.blobs = blobs
         self.clip_glob = clip_glob
         self.retry_quarantined = retry_quarantined
@@ -124,22 +135,71 @@ class Planner:
         return fnmatch.fnmatchcase(unit, self.clip_glob) or (root is not None and fnmatch.fnmatchcase(root, self.clip_glob))
 
     # -- units and their inputs ---------------------------------------------------------
-    def _fresh_lookup(self, stage: Stage, avail: dict[str, Availability]) -> list[tuple[str, Any, bool]]:
-        """Per port in key order: (JSON-quoted port name, its clip -> digest mapping, is source)."""
-        table = []
+    def _fresh_pass(self, stage: Stage, static: StaticKey, avail: dict[str, Availability],
+                    stage_plan: StagePlan, head_keys: dict[str, str],
+                    outputs: dict[str, list[tuple[str, str]]] | dict[str, str]) -> list[str]:
+        """Record every up-to-date unit of a clip stage in ``stage_plan``; return the other clips.
+
+        This is the no-op path of a large dataset: one string, one sha256 and a few dict lookups
+        per unit. Everything unusual (missing or blocked inputs, optional ports, a changed key,
+        a missing blob) is left to the detailed pass.
+        """
+        prim = avail[stage.inputs[stage.primary_port()].ref]
+        primary_clips = prim.files if prim.is_source else prim.digests
+        tables: list[tuple[str, Any]] = []
         for port in sorted(stage.inputs):
             inp = stage.inputs[port]
             up = avail[inp.ref]
             if inp.broadcast:
-                table.append((quote(port), up.digests.get(GLOBAL_UNIT), False))
+                digest = up.digests.get(GLOBAL_UNIT)
+                if digest is None:
+                    return sorted(set(primary_clips) | set(prim.unavailable))
+                tables.append((quote(port), digest))
             else:
-                table.append((quote(port), up.files if up.is_source else up.digests, up.is_source))
-        return table
+                tables.append((quote(port), up.digest_map()))
+        slow = list(prim.unavailable)
+        blocked = set().union(*(avail[i.ref].unavailable for i in stage.inputs.values() if not i.broadcast))
+        quoted, blobs, sha = self._quoted, self.blobs, hashlib.sha256
+        tail = f'}},"static":"{static.digest}","unit":'
+        fresh_units, fresh_outputs = stage_plan.fresh_units, stage_plan.fresh_outputs
+        selected = self._selected if self.clip_glob is not None else None
+        for clip in primary_clips:
+            if selected is not None and not selected(clip, prim.root(clip)):
+                continue
+            head_key = head_keys.get(clip)
+            if head_key is None or clip in blocked:
+                slow.append(clip)
+                continue
+            parts = []
+            for qport, table in tables:
+                digest = table if isinstance(table, str) else table.get(clip)
+                if digest is None:
+                    break
+                parts.append(f'{qport}:"{digest}"')
+            else:
+                q = quoted.get(clip)
+                if q is None:
+                    q = quoted[clip] = quote(clip)
+                key = sha(f'{{"inputs":{{{",".join(parts)}{tail}{q}}}'.encode()).hexdigest()
+                if key == head_key:
+                    out = outputs.get(clip)
+                    if stage.expand:
+                        if out and all(d in blobs for _, d in out):
+                            fresh_units.append(clip)
+                            for child, d in out:
+                                fresh_outputs[child] = d
+                                stage_plan.fresh_parents[child] = clip
+                            continue
+                    elif out in blobs:
+                        fresh_units.append(clip)
+                        fresh_outputs[clip] = out
+                        continue
+            slow.append(clip)
+        return sorted(slow)
 
-    def _clip_units(self, stage: Stage, static: StaticKey, avail: dict[str, Availability],
-                    stage_plan: StagePlan, heads: dict[str, Head],
-                    outputs: dict[str, list[tuple[str, str]]] | dict[str, str]
+    def _clip_units(self, stage: Stage, avail: dict[str, Availability], clips: list[str]
                     ) -> tuple[list[UnitPlan], dict[str, dict[str, str | None]]]:
+        """Detailed units (inputs, lineage, digests) of the given clips of a clip stage."""
         primary = stage.primary_port()
         assert primary is not None
         prim = avail[stage.inputs[primary].ref]
@@ -150,41 +210,9 @@ class Planner:
             if inp.broadcast:
                 up = avail[inp.ref]
                 broadcast[port] = (up.digests.get(GLOBAL_UNIT), up.unavailable.get(GLOBAL_UNIT, "not built"))
-        clips = sorted(set(prim.files if prim.is_source else prim.digests) | set(prim.unavailable))
-        lookup = self._fresh_lookup(stage, avail)
-        blocked = set().union(*(avail[i.ref].unavailable for i in stage.inputs.values()))
-        blobs, expand, static_prefix = self.blobs, stage.expand, f'"static":"{static.digest}","unit":'
         for clip in clips:
-            if self.clip_glob is not None and not self._selected(clip, prim.root(clip)):
+            if not self._selected(clip, prim.root(clip)):
                 continue
-            if clip not in blocked:  # fast path: an up-to-date unit costs one hash and a few lookups
-                parts = []
-                for qport, table, is_source in lookup:
-                    if table is None or isinstance(table, str):
-                        digest = table
-                    else:
-                        found = table.get(clip)
-                        digest = found.digest if is_source and found is not None else found
-                    if digest is None:
-                        break
-                    parts.append(f'{qport}:"{digest}"')
-                else:
-                    key = hashlib.sha256(f'{{"inputs":{{{",".join(parts)}}},{static_prefix}{quote(clip)}}}'
-                                         .encode()).hexdigest()
-                    head = heads.get(clip)
-                    if head is not None and head.key == key and head.status == "ok":
-                        out = outputs.get(clip)
-                        if expand:
-                            if out and all(d in blobs for _, d in out):
-                                stage_plan.fresh_units.append(clip)
-                                for child, d in out:
-                                    stage_plan.fresh_outputs[child] = d
-                                    stage_plan.fresh_parents[child] = clip
-                                continue
-                        elif out in blobs:
-                            stage_plan.fresh_units.append(clip)
-                            stage_plan.fresh_outputs[clip] = out
-                            continue
             if clip in prim.unavailable:
                 units.append(UnitPlan(clip, "blocked", f"input {primary!r} from {stage.inputs[primary].ref}: "
                                                        f"{prim.unavailable[clip]}"))
@@ -261,18 +289,79 @@ class Planner:
         return units, digests
 
     # -- classification ------------------------------------------------------------------
+    def input_fingerprint(self, stage: Stage, static: StaticKey,
+                          avail: dict[str, Availability]) -> tuple[str, list[str]] | None:
+        """One digest of everything that enters the keys of a clip stage (static digest, clip ids,
+        every port's digests), with the sorted clip ids; None when some input is missing,
+        blocked or pending. Equal to the fingerprint recorded after a clean run of the stage,
+        it proves every unit fresh without computing a single key."""
+        prim = avail[stage.inputs[stage.primary_port()].ref]
+        if prim.unavailable or prim.incomplete:
+            return None
+        clips = sorted(prim.files if prim.is_source else prim.digests)
+        h = hashlib.sha256(static.digest.encode())
+        h.update(SEPARATOR.join(clips).encode())
+        for port in sorted(stage.inputs):
+            inp = stage.inputs[port]
+            up = avail[inp.ref]
+            if inp.broadcast:
+                digest = up.digests.get(GLOBAL_UNIT)
+                if digest is None or digest.startswith(PENDING):
+                    return None
+                h.update(f"\x1e{port}\x1e{digest}".encode())
+                continue
+            if up.unavailable:
+                return None
+            table = up.digest_map()
+            try:
+                values = SEPARATOR.join([table[c] for c in clips])
+            except KeyError:
+                return None
+            if PENDING in values:
+                return None
+            h.update(f"\x1e{port}\x1e{values}".encode())
+        return h.hexdigest(), clips
+
+    def _recorded_state(self, stage: Stage, static: StaticKey, avail: dict[str, Availability],
+                        plan: StagePlan) -> bool:
+        """Mark every unit fresh at once when the stage's input fingerprint and static digest equal
+        those recorded after its last clean run and all its blobs exist."""
+        found = self.input_fingerprint(stage, static, avail)
+        if found is None:
+            return False
+        plan.fingerprint, clips = found
+        state = self.manifest.stage_state(stage.name)
+        if state is None or state[0] != static.digest or state[1] != plan.fingerprint:
+            return False
+        _, _, out_clips, out_digests, out_units = state
+        if not self.blobs.issuperset(out_digests):
+            return False
+        plan.fresh_units = clips
+        plan.fresh_outputs = dict(zip(out_clips, out_digests))
+        if stage.expand:
+            plan.fresh_parents = dict(zip(out_clips, out_units))
+        return True
+
     def plan_stage(self, stage: Stage, static: StaticKey, params: Any, avail: dict[str, Availability]) -> StagePlan:
         plan = StagePlan(stage, static, [], [])
         if stage.granularity != "clip" and self.clip_glob is not None:
             plan.skipped = f"{stage.granularity} stage skipped with --clips"
             return plan
-        heads = self.manifest.heads(stage.name)
+        if stage.granularity == "clip" and self.clip_glob is None and self._recorded_state(stage, static, avail, plan):
+            return plan
         single = stage.granularity == "clip" and not stage.expand
         outputs_single = self.manifest.outputs(stage.name) if single else {}
         outputs = self.manifest.outputs_by_unit(stage.name) if not single else {}
+        head_keys = self.manifest.head_keys(stage.name)
+        heads = {u: Head(k, "ok") for u, k in head_keys.items()} if stage.granularity != "clip" else {}
+        for u, k in self.manifest.quarantined(stage.name).items():
+            heads[u] = Head(k, "quarantined")
         if stage.granularity == "clip":
-            units, digests = self._clip_units(stage, static, avail, plan, heads,
-                                              outputs_single if single else outputs)
+            slow = self._fresh_pass(stage, static, avail, plan, head_keys, outputs_single if single else outputs)
+            for u in slow:
+                if u not in heads and u in head_keys:
+                    heads[u] = Head(head_keys[u], "ok")
+            units, digests = self._clip_units(stage, avail, slow)
         else:
             units, digests = self._set_units(stage, params, avail)
         keyed = [u for u in units if u.state in ("", "missing")]
@@ -296,7 +385,7 @@ class Planner:
         present = {u.unit for u in units}
         present.update(plan.fresh_units)
         prim_roots = avail[stage.inputs[stage.primary_port() or next(iter(stage.inputs))].ref].roots
-        plan.removed = sorted(unit for unit in heads
+        plan.removed = sorted(unit for unit in set(head_keys) | set(heads)
                               if unit not in present and self._selected(unit, prim_roots.get(unit)))
         plan.units = units
         return plan

@@ -134,7 +134,7 @@ class Runner:
                     manifest.update_source_memo(name, scan.memo_updates, scan.memo_removed)
             faults.checkpoint("after_scan")
             avail = self.ws.source_availability(scans)
-            planner = Planner(manifest, set(self.ws.blobs.digests()), set(dag.sources), self.opt.clips,
+            planner = Planner(manifest, self.ws.blobs.digest_set(), set(dag.sources), self.opt.clips,
                               self.opt.retry_quarantined)
             selected = dag.upstream(self.opt.stages) if self.opt.stages else dag.stages
             for st in selected:
@@ -202,6 +202,11 @@ class Runner:
                     summary.failed += 1
         if stale:
             self._execute(plan, stale, params, summary)
+        clean = not (summary.failed or summary.quarantined or summary.blocked or self.stop)
+        if clean and plan.fingerprint is not None and self.opt.clips is None:
+            outputs = manifest.outputs(st.name)
+            parents = dict(manifest.output_units(st.name)) if st.expand else None
+            manifest.put_stage_state(st.name, plan.static.digest, plan.fingerprint, outputs, parents)
         summary.seconds = time.perf_counter() - t0
         self.reporter.stage_end(st.name, summary.counts())
         return summary
