@@ -130,6 +130,7 @@ def per_action_us(rate: float) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    args.repeat = max(1, args.repeat)
     worker_counts = [int(w) for w in args.workers.split(",") if w.strip()]
     configs: list[Config] = []
     if not args.no_serial:
@@ -170,11 +171,11 @@ def main(argv: list[str] | None = None) -> int:
         parts = []
         if process:
             head = max(process, key=lambda r: r.config.workers)
-            parts.append(f"process executor: {head.config.workers} workers, {args.clips} clips x {args.stages} "
+            parts.append(f"process executor: {head.config.workers} worker{'s' * (head.config.workers > 1)}, {args.clips} clips x {args.stages} "
                          f"stage{'s' * (args.stages > 1)}: {fig(head)} (pool start-up {head.startup:.2f} s)")
             parts += [f"{r.config.workers} worker{'s' * (r.config.workers > 1)}: {fig(r)}"
                       for r in process if r is not head]
-        parts += [f"{r.config.workers} workers batch size 1: {fig(r)}"
+        parts += [f"{r.config.workers} worker{'s' * (r.config.workers > 1)} batch size 1: {fig(r)}"
                   for r in results if r.config.executor == "process" and r.config.batch_size == 1]
         parts += [f"serial: {fig(r)}" for r in results if r.config.executor == "serial"]
         print("\n" + "; ".join(parts))

@@ -132,6 +132,7 @@ def profile_plan(ws, dag) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    args.repeat = max(1, args.repeat)
     from pipeline.workspace import Workspace, plan_all
 
     root: Path | None = None

@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import os
+import secrets
 from pathlib import Path
 from typing import Iterator
 
@@ -26,6 +27,7 @@ class BlobStore:
         self._tmp = str(self.tmp)
         self._made: set[str] = set()  # prefix folders known to exist
         self._count = itertools.count()
+        self._token = secrets.token_hex(4)  # temp names stay unique even if a pid is reused
 
     def ensure(self) -> None:
         self.cas.mkdir(parents=True, exist_ok=True)
@@ -51,8 +53,8 @@ class BlobStore:
             os.makedirs(os.path.join(self._cas, prefix), exist_ok=True)
             os.makedirs(self._tmp, exist_ok=True)
             self._made.add(prefix)
-        # Unique among concurrent writers: pid + a per-process counter.
-        tmp_name = os.path.join(self._tmp, f"{digest[:16]}.{os.getpid()}.{next(self._count)}")
+        # Unique among concurrent writers: pid, a per-instance token and a counter.
+        tmp_name = os.path.join(self._tmp, f"{digest[:16]}.{os.getpid()}.{self._token}.{next(self._count)}")
         fd = os.open(tmp_name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         try:
             with os.fdopen(fd, "wb") as f:
@@ -93,6 +95,16 @@ class BlobStore:
                 if os.path.isdir(folder):
                     found.update(os.listdir(folder))
         return found
+
+    def signature(self) -> str:
+        """A digest of the blob folders' modification times: it changes whenever a blob is added or
+        removed, and costs ~257 ``stat`` calls however many blobs there are."""
+        h = hashlib.sha256()
+        if self.cas.is_dir():
+            h.update(str(os.stat(self._cas).st_mtime_ns).encode())
+            for prefix in sorted(os.listdir(self._cas)):
+                h.update(f"{prefix}:{os.stat(os.path.join(self._cas, prefix)).st_mtime_ns};".encode())
+        return h.hexdigest()
 
     def verify(self, digest: str) -> str | None:
         """Re-hash one blob; return the actual digest when it differs, else None."""

@@ -16,7 +16,7 @@ Tables
   quarantine(stage, unit, key, run_id, error_type, message, traceback, inputs)
   documents(digest, kind, body)                             -- code maps, params, env JSON
   source_files(source, rel, size, mtime_ns, inode, digest)  -- content-hash memo
-  stage_state(stage, static, inputs, clips, digests, parents) -- no-op shortcut of clip stages
+  stage_state(stage, static, inputs, clips, digests, parents, cas) -- no-op shortcut of clip stages
 """
 
 from __future__ import annotations
@@ -28,7 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, NamedTuple
 
-SCHEMA_VERSION = "1"
+from .errors import MotionpipeError
+
+SCHEMA_VERSION = "2"
 SEPARATOR = "\x1f"  # joins clip ids in packed reads and stage_state
 
 _DDL = """
@@ -68,7 +70,7 @@ CREATE TABLE IF NOT EXISTS source_files(
 CREATE INDEX IF NOT EXISTS source_files_digest ON source_files(digest);
 CREATE TABLE IF NOT EXISTS stage_state(
   stage TEXT PRIMARY KEY, static TEXT NOT NULL, inputs TEXT NOT NULL, clips TEXT NOT NULL,
-  digests TEXT NOT NULL, parents TEXT NOT NULL);
+  digests TEXT NOT NULL, parents TEXT NOT NULL, cas TEXT NOT NULL);
 """
 
 # Tables whose rows depend only on the inputs (two fresh builds must agree on them).
@@ -117,9 +119,20 @@ class Manifest:
             self.db = sqlite3.connect(self.path, timeout=30, isolation_level=None)
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=NORMAL")
+            self._check_version()
             self.db.executescript(_DDL)
             self.db.execute("INSERT OR IGNORE INTO meta VALUES('schema_version', ?)", (SCHEMA_VERSION,))
-        self.db.execute("PRAGMA foreign_keys=OFF")
+        self._check_version()
+
+    def _check_version(self) -> None:
+        """Refuse a manifest written by another schema version, naming both."""
+        try:
+            row = self.db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        except sqlite3.OperationalError:  # a new, empty database
+            return
+        if row is not None and row[0] != SCHEMA_VERSION:
+            raise MotionpipeError(f"{self.path}: manifest schema version {row[0]}, this motionpipe uses "
+                                  f"{SCHEMA_VERSION}; rebuild the store in a new folder")
 
     def close(self) -> None:
         self.db.close()
@@ -171,16 +184,17 @@ class Manifest:
                 return dict(zip(it, it))
         return dict(self.db.execute(f"SELECT {a}, {b} FROM {table} WHERE {where}", args))
 
-    def stage_state(self, stage: str) -> tuple[str, str, list[str], list[str], list[str]] | None:
+    def stage_state(self, stage: str) -> tuple[str, str, list[str], list[str], list[str], str] | None:
         """The recorded clean state of a clip stage: (static digest, input fingerprint, output
-        clips, their digests, their units). Any later change to the stage's heads deletes it."""
-        row = self.db.execute("SELECT static, inputs, clips, digests, parents FROM stage_state WHERE stage=?",
+        clips, their digests, their units, the blob-store signature under which those blobs were
+        last known to exist). Any later change to the stage's heads deletes it."""
+        row = self.db.execute("SELECT static, inputs, clips, digests, parents, cas FROM stage_state WHERE stage=?",
                               (stage,)).fetchone()
         if row is None:
             return None
-        static, inputs, clips, digests, parents = row
+        static, inputs, clips, digests, parents, cas = row
         split = (lambda text: text.split(SEPARATOR) if text else [])
-        return static, inputs, split(clips), split(digests), split(parents)
+        return static, inputs, split(clips), split(digests), split(parents), cas
 
     def put_stage_state(self, stage: str, static: str, inputs: str, outputs: dict[str, str],
                         parents: dict[str, str] | None) -> None:
@@ -188,9 +202,17 @@ class Manifest:
         if any(SEPARATOR in c for c in clips) or (parents and any(SEPARATOR in u for u in parents.values())):
             return
         with self:
-            self.db.execute("INSERT OR REPLACE INTO stage_state VALUES(?,?,?,?,?,?)",
+            self.db.execute("INSERT OR REPLACE INTO stage_state VALUES(?,?,?,?,?,?,?)",
                             (stage, static, inputs, SEPARATOR.join(clips), SEPARATOR.join(outputs[c] for c in clips),
-                             SEPARATOR.join(parents[c] for c in clips) if parents else ""))
+                             SEPARATOR.join(parents[c] for c in clips) if parents else "", ""))
+
+    def confirm_stage_states(self, signature: str, previous: str, stages: Iterable[str]) -> None:
+        """After a run (which only adds blobs): states whose blobs were known to exist under
+        ``previous``, or were checked during the run, are known to exist under ``signature``."""
+        stages = list(stages)
+        with self:
+            self.db.execute("UPDATE stage_state SET cas=? WHERE cas=? AND cas!=''", (signature, previous))
+            self.db.executemany("UPDATE stage_state SET cas=? WHERE stage=?", [(signature, st) for st in stages])
 
     def head_keys(self, stage: str) -> dict[str, str]:
         """unit -> key of the stage's heads with status ok."""
@@ -249,9 +271,11 @@ class Manifest:
     def quarantined(self, stage: str) -> dict[str, str]:
         return dict(self.db.execute("SELECT unit, key FROM quarantine WHERE stage=?", (stage,)))
 
-    def source_memo(self, source: str) -> dict[str, tuple[int, int, int, str]]:
-        rows = self.db.execute("SELECT rel, size, mtime_ns, inode, digest FROM source_files WHERE source=?", (source,))
-        return {rel: (size, mtime, inode, digest) for rel, size, mtime, inode, digest in rows}
+    def source_memo(self, source: str) -> dict[str, tuple[str, str]]:
+        """rel path -> (file identity "size:mtime_ns:inode", content digest)."""
+        packed = self._pairs("source_files", "rel", "size || ':' || mtime_ns || ':' || inode || ' ' || digest",
+                             "source=?", (source,))
+        return {rel: (v[:-65], v[-64:]) for rel, v in packed.items()}
 
     # -- writes (coordinator only) ------------------------------------------------------
     def put_document(self, digest: str, kind: str, body: Any) -> None:
@@ -265,26 +289,42 @@ class Manifest:
                                 [(source, *r) for r in rows])
             self.db.executemany("DELETE FROM source_files WHERE source=? AND rel=?", [(source, r) for r in removed])
 
-    def commit_success(self, rec: ActionRecord, run_id: int) -> bool:
-        """Record an executed action and make it the unit's head (inside a transaction).
-
-        Returns False when the same key was executed before with different output bytes: the
-        stage is not deterministic (the new outputs replace the old).
-        """
+    def commit_successes(self, records: list[ActionRecord], run_id: int) -> list[ActionRecord]:
+        """Record executed actions and make each its unit's head (inside a transaction), with a
+        few statements per batch. Returns the records whose key had been executed before with
+        different output bytes: their stage is not deterministic (the new outputs replace the old)."""
+        if not records:
+            return []
         db = self.db
-        before = self.action_outputs(rec.key)
-        db.execute("INSERT OR REPLACE INTO actions VALUES(?,?,?,?,?,?,?,?,?,?,?)",
-                   (rec.key, rec.stage, rec.unit, rec.stage_version, rec.code_digest, rec.params_digest,
-                    rec.env_digest, rec.schema, rec.schema_version, run_id, rec.seconds))
+        before: dict[str, list[tuple[str, str]]] = {}
+        keys = [r.key for r in records]
+        for i in range(0, len(keys), 900):
+            chunk = keys[i:i + 900]
+            rows = db.execute(f"SELECT key, clip, digest FROM action_outputs WHERE key IN ({','.join('?' * len(chunk))})"
+                              " ORDER BY key, clip", chunk)
+            for key, clip, digest in rows:
+                before.setdefault(key, []).append((clip, digest))
+        changed = [r for r in records if r.key in before
+                   and before[r.key] != sorted((c, d) for c, d, _, _ in r.outputs)]
+        db.executemany("INSERT OR REPLACE INTO actions VALUES(?,?,?,?,?,?,?,?,?,?,?)",
+                       [(r.key, r.stage, r.unit, r.stage_version, r.code_digest, r.params_digest, r.env_digest,
+                         r.schema, r.schema_version, run_id, r.seconds) for r in records])
         db.executemany("INSERT OR IGNORE INTO action_inputs VALUES(?,?,?,?,?)",
-                       [(rec.key, port, clip, ref, digest) for port, clip, ref, digest in rec.inputs])
-        db.execute("DELETE FROM action_outputs WHERE key=?", (rec.key,))
+                       [(r.key, port, clip, ref, digest) for r in records for port, clip, ref, digest in r.inputs])
+        db.executemany("DELETE FROM action_outputs WHERE key=?", [(k,) for k in keys if k in before])
         db.executemany("INSERT INTO action_outputs VALUES(?,?,?)",
-                       [(rec.key, clip, digest) for clip, digest, _, _ in rec.outputs])
+                       [(r.key, clip, digest) for r in records for clip, digest, _, _ in r.outputs])
         db.executemany("INSERT OR IGNORE INTO artifacts VALUES(?,?,?)",
-                       [(digest, nbytes, codec) for _, digest, nbytes, codec in rec.outputs])
-        self.set_head(rec.stage, rec.unit, rec.key, [(c, d) for c, d, _, _ in rec.outputs], run_id)
-        return not before or before == sorted((c, d) for c, d, _, _ in rec.outputs)
+                       [(digest, nbytes, codec) for r in records for _, digest, nbytes, codec in r.outputs])
+        stages = {r.stage for r in records}
+        db.executemany("DELETE FROM stage_state WHERE stage=?", [(st,) for st in stages])
+        db.executemany("INSERT OR REPLACE INTO heads VALUES(?,?,?,?,?)",
+                       [(r.stage, r.unit, r.key, "ok", run_id) for r in records])
+        db.executemany("DELETE FROM outputs WHERE stage=? AND unit=?", [(r.stage, r.unit) for r in records])
+        db.executemany("INSERT INTO outputs VALUES(?,?,?,?)",
+                       [(r.stage, clip, digest, r.unit) for r in records for clip, digest, _, _ in r.outputs])
+        db.executemany("DELETE FROM quarantine WHERE stage=? AND unit=?", [(r.stage, r.unit) for r in records])
+        return changed
 
     def set_head(self, stage: str, unit: str, key: str, outputs: list[tuple[str, str]], run_id: int) -> None:
         db = self.db

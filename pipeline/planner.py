@@ -19,6 +19,7 @@ from typing import Any, Iterator
 from .codedigest import changed_files
 from .digest import merkle_root
 from .keys import StaticKey, quote, unit_key
+from .cas import BlobStore
 from .manifest import SEPARATOR, Head, Manifest
 from .sources import SourceFile
 from .stage import GLOBAL_UNIT, Stage
@@ -119,14 +120,24 @@ class StagePlan:
 class Planner:
     """Plans stages against one manifest and blob listing."""
 
-    def __init__(self, manifest: Manifest, blobs: set[str], sources: set[str], clip_glob: str | None = None,
+    def __init__(self, manifest: Manifest, store: BlobStore, sources: set[str], clip_glob: str | None = None,
                  retry_quarantined: bool = False):
         self.manifest = manifest
+        self.store = store
+        self.cas_signature = store.signature()
+        self._blobs: set[str] | None = None
+        self.verified_states: set[str] = set()  # stage states whose blobs this planner saw listed
         self.sources = sources
         self._quoted: dict[str, str] = {}  # clip id -> its JSON string, shared by all stages
-        self.blobs = blobs
         self.clip_glob = clip_glob
         self.retry_quarantined = retry_quarantined
+
+    @property
+    def blobs(self) -> set[str]:
+        """Every stored digest, listed on first use (a no-op plan of clean stages never lists)."""
+        if self._blobs is None:
+            self._blobs = self.store.digest_set()
+        return self._blobs
 
     def _selected(self, unit: str, root: str | None = None) -> bool:
         """Whether ``--clips`` selects a unit: its own id or the source clip it descends from."""
@@ -333,9 +344,11 @@ class Planner:
         state = self.manifest.stage_state(stage.name)
         if state is None or state[0] != static.digest or state[1] != plan.fingerprint:
             return False
-        _, _, out_clips, out_digests, out_units = state
-        if not self.blobs.issuperset(out_digests):
-            return False
+        _, _, out_clips, out_digests, out_units, cas = state
+        if cas != self.cas_signature:  # blobs were added or removed since: check them
+            if not self.blobs.issuperset(out_digests):
+                return False
+            self.verified_states.add(stage.name)
         plan.fresh_units = clips
         plan.fresh_outputs = dict(zip(out_clips, out_digests))
         if stage.expand:

@@ -134,8 +134,8 @@ class Runner:
                     manifest.update_source_memo(name, scan.memo_updates, scan.memo_removed)
             faults.checkpoint("after_scan")
             avail = self.ws.source_availability(scans)
-            planner = Planner(manifest, self.ws.blobs.digest_set(), set(dag.sources), self.opt.clips,
-                              self.opt.retry_quarantined)
+            planner = Planner(manifest, self.ws.blobs, set(dag.sources), self.opt.clips, self.opt.retry_quarantined)
+            self.recorded: set[str] = set()
             selected = dag.upstream(self.opt.stages) if self.opt.stages else dag.stages
             for st in selected:
                 if self.stop:
@@ -149,6 +149,8 @@ class Runner:
                 manifest.record_stage(run_id, st.name, summary.executed, summary.cached, summary.fresh,
                                       summary.failed, summary.seconds)
                 summaries.append(summary)
+            manifest.confirm_stage_states(self.ws.blobs.signature(), planner.cas_signature,
+                                          planner.verified_states | self.recorded)
         finally:
             self._reset_executor()
         result = RunSummary(run_id, summaries, self.failures, aborted=self.stop)
@@ -207,6 +209,7 @@ class Runner:
             outputs = manifest.outputs(st.name)
             parents = dict(manifest.output_units(st.name)) if st.expand else None
             manifest.put_stage_state(st.name, plan.static.digest, plan.fingerprint, outputs, parents)
+            self.recorded.add(st.name)
         summary.seconds = time.perf_counter() - t0
         self.reporter.stage_end(st.name, summary.counts())
         return summary
@@ -238,11 +241,17 @@ class Runner:
         in_flight = 0
         window = 1 if self.kind == "serial" else self.workers * 2
 
+        python_path = self.ws.import_paths()
+
         def submit(units: list[UnitPlan], isolated: bool) -> None:
             batch = Batch(module=st.module, qualname=st.func.__qualname__, params=params,
-                          store=str(self.ws.store), python_path=self.ws.import_paths(),
+                          store=str(self.ws.store), python_path=python_path,
                           items=[Item(u.unit, u.key, u.inputs) for u in units])
-            future = self.executor().submit(run_batch, batch)
+            try:
+                future = self.executor().submit(run_batch, batch)
+            except BrokenProcessPool as exc:  # the pool broke before its failed batch came back
+                future = Future()
+                future.set_exception(exc)
             future.add_done_callback(lambda f: done.put((f, units, isolated)))
 
         while pending or in_flight:
@@ -278,30 +287,38 @@ class Runner:
 
     def _commit(self, plan: StagePlan, results: list[ItemResult], by_unit: dict[str, UnitPlan],
                 summary: StageSummary) -> None:
-        st = plan.stage
+        """Record one finished batch in one transaction."""
+        st, static = plan.stage, plan.static
         faults.checkpoint("before_commit")
         with self.manifest:
+            records: list[ActionRecord] = []
+            claimed: dict[str, str] = {}  # children produced earlier in this batch
             for res in results:
                 u = by_unit[res.unit]
-                clash = self.manifest.clip_owner(st.name, [c for c, *_ in res.outputs], res.unit) if st.expand else None
-                if res.ok and clash:
+                clash = None
+                if st.expand and res.ok:
+                    children = [c for c, *_ in res.outputs]
+                    clash = next(((c, claimed[c]) for c in children if c in claimed), None) \
+                        or self.manifest.clip_owner(st.name, children, res.unit)
+                    if not clash:
+                        claimed.update((c, res.unit) for c in children)
+                if clash:
                     self._fail(plan, u, "DuplicateClip", f"child clip {clash[0]!r} is already produced by "
                                                          f"unit {clash[1]!r} of stage {st.name}", "")
                     summary.failed += 1
                 elif res.ok:
-                    deterministic = self.manifest.commit_success(ActionRecord(
-                        key=res.key, stage=st.name, unit=res.unit, stage_version=plan.static.version,
-                        code_digest=plan.static.code.digest, params_digest=plan.static.params_digest,
-                        env_digest=plan.static.env_digest, schema=plan.static.schema,
-                        schema_version=plan.static.schema_version, seconds=res.seconds,
-                        inputs=u.lineage, outputs=res.outputs), self.run_id)
-                    summary.executed += 1
-                    if not deterministic:
-                        self.reporter.message(f"warning: stage {st.name} is not deterministic: {res.unit} "
-                                              f"gave different bytes for the same key {res.key[:12]}")
+                    records.append(ActionRecord(
+                        key=res.key, stage=st.name, unit=res.unit, stage_version=static.version,
+                        code_digest=static.code.digest, params_digest=static.params_digest,
+                        env_digest=static.env_digest, schema=static.schema, schema_version=static.schema_version,
+                        seconds=res.seconds, inputs=u.lineage, outputs=res.outputs))
                 else:
                     self._fail(plan, u, res.error_type, res.message, res.traceback)
                     summary.failed += 1
+            for rec in self.manifest.commit_successes(records, self.run_id):
+                self.reporter.message(f"warning: stage {st.name} is not deterministic: {rec.unit} "
+                                      f"gave different bytes for the same key {rec.key[:12]}")
+            summary.executed += len(records)
         faults.checkpoint("after_commit")
         self.reporter.advance(st.name, len(results))
 

@@ -13,14 +13,14 @@ import re
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from .dag import Source
 from .digest import file_sha256
 from .errors import SourceError
 
 
-@dataclass(frozen=True)
-class SourceFile:
+class SourceFile(NamedTuple):
     """What a stage receives for a raw-source input: the file, never its parsed content."""
 
     path: str  # absolute path
@@ -57,9 +57,16 @@ def _walk(root: str, pattern: str) -> list[tuple[str, os.stat_result]]:
     return found
 
 
-def scan_source(source: Source, root: Path, memo: dict[str, tuple[int, int, int, str]],
+def file_identity(st: os.stat_result) -> str:
+    """What the memo compares: a file whose size, mtime and inode are unchanged is not re-hashed."""
+    return f"{st.st_size}:{st.st_mtime_ns}:{st.st_ino}"
+
+
+def scan_source(source: Source, root: Path, memo: dict[str, tuple[str, str]],
                 hash_threads: int = 4) -> ScanResult:
-    """List ``root`` for ``source`` and digest every file (memo hits are free)."""
+    """List ``root`` for ``source`` and digest every file (memo hits are free).
+
+    ``memo`` maps a relative path to ``(file_identity, digest)`` from the last scan."""
     if not root.is_dir():
         raise SourceError(f"source {source.name!r}: {root} is not a folder")
     listing = _walk(str(root), source.pattern)
@@ -67,8 +74,8 @@ def scan_source(source: Source, root: Path, memo: dict[str, tuple[int, int, int,
     to_hash: list[tuple[str, os.stat_result]] = []
     for rel, st in listing:
         hit = memo.get(rel)
-        if hit is not None and hit[:3] == (st.st_size, st.st_mtime_ns, st.st_ino):
-            digests[rel] = hit[3]
+        if hit is not None and hit[0] == file_identity(st):
+            digests[rel] = hit[1]
         else:
             to_hash.append((rel, st))
     updates: list[tuple[str, int, int, int, str]] = []

@@ -146,6 +146,9 @@ def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemRes
                           traceback=traceback.format_exc())
 
 
+_stores: dict[str, BlobStore] = {}  # one per store path and process (keeps its folder cache)
+
+
 def run_batch(batch: Batch) -> list[ItemResult]:
     """Execute every item of a batch; exceptions become failed results, never escape."""
     for entry in batch.python_path:
@@ -153,5 +156,7 @@ def run_batch(batch: Batch) -> list[ItemResult]:
             sys.path.insert(0, entry)
     stage = load_stage(batch.module, batch.qualname)
     limit_threads()
-    store = BlobStore(batch.store)
+    store = _stores.get(batch.store)
+    if store is None:
+        store = _stores[batch.store] = BlobStore(batch.store)
     return [run_item(stage, batch.params, store, item) for item in batch.items]

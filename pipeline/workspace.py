@@ -134,7 +134,7 @@ def plan_all(ws: Workspace, dag: Dag, stages: list[str] | None = None, clip_glob
     try:
         scans = ws.scan(dag, manifest)
         avail = ws.source_availability(scans)
-        planner = Planner(manifest, ws.blobs.digest_set(), set(dag.sources), clip_glob, retry_quarantined)
+        planner = Planner(manifest, ws.blobs, set(dag.sources), clip_glob, retry_quarantined)
         plans = []
         with paused_gc():
             for st in (dag.upstream(stages) if stages else dag.stages):

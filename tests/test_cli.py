@@ -184,3 +184,12 @@ def test_progress_bars_on_a_terminal(toy):
     assert "clips/s" in screen and "━" in screen  # rich's bar glyph
     piped = toy.cli("run")
     assert "━" not in piped.stderr
+
+
+def test_manifest_of_another_schema_version_is_refused(toy):
+    toy.run()
+    with toy.db() as db:
+        db.execute("UPDATE meta SET value='0' WHERE key='schema_version'")
+    for command in (("run",), ("plan",), ("status",)):
+        out = toy.cli(*command, check=False)
+        assert out.returncode == 2 and "manifest schema version 0" in out.stderr and "Traceback" not in out.stderr

@@ -170,3 +170,13 @@ def test_serial_runs_are_pinned_to_one_thread_too(toy):
 
     reports = [decode(toy.blob(d).read_bytes()) for (s, _), d in toy.outputs().items() if s == "threads"]
     assert reports and all(r["omp"] == "1" and r["torch"] == 1 for r in reports)
+
+
+@pytest.mark.parametrize("batch", ["1", "64"])
+def test_expand_children_clashing_across_parents_are_refused(toy, batch):
+    out = toy.run("--dag", "toydags:collide_dag", "--batch-size", batch, check=False)
+    assert out.returncode == 1
+    rows = json.loads(toy.cli("quarantine", "list", "--json").stdout)
+    assert len(rows) == 11 and {r["error_type"] for r in rows} == {"DuplicateClip"}
+    outputs = toy.outputs()
+    assert [c for s, c in outputs if s == "collide"] == ["shared"]

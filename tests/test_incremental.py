@@ -209,4 +209,41 @@ def test_source_rescan_reuses_memoised_digests(toy):
     st = path.stat()
     os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 1000))  # touched, same bytes
     touched = scan_source(Source("raw", pattern="*.txt"), toy.root / "raw", memo)
-    assert touched.hashed == 1 and touched.files["c1"].digest == memo["c1.txt"][3]
+    assert touched.hashed == 1 and touched.files["c1"].digest == memo["c1.txt"][1]
+
+
+def test_recorded_stage_state_agrees_with_the_unit_by_unit_check(toy):
+    """The no-op shortcut (input fingerprint of a clean stage) and the per-unit key check agree."""
+    import sys
+
+    toy.run()
+    with toy.db() as db:
+        recorded = {s for (s,) in db.execute("SELECT stage FROM stage_state")}
+    assert recorded == {"parse", "scale", "split", "square", "offset", "labelled", "positive"}
+
+    def plan_details():
+        code = ("import json, sys; sys.path.insert(0, 'code');"
+                "from pipeline.workspace import Workspace, plan_all;"
+                "ws = Workspace.open('.'); plans = plan_all(ws, ws.load_dag());"
+                "print(json.dumps([[p.stage.name, sorted(p.fresh_units), sorted(p.fresh_outputs.items()),"
+                " sorted(p.fresh_parents.items()), [u.unit for u in p.units]] for p in plans]))")
+        import subprocess
+
+        from conftest import REPO
+        out = subprocess.run([sys.executable, "-c", code], cwd=toy.root, capture_output=True, text=True,
+                             env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
+        assert out.returncode == 0, out.stderr
+        return out.stdout
+
+    fast = plan_details()
+    with toy.db() as db:
+        db.execute("DELETE FROM stage_state")
+    assert plan_details() == fast
+    # A partial run (--clips) changes heads: the shortcut of the stages it touched is dropped.
+    toy.write_clip("c1", "5 5 5 5")
+    toy.run("--clips", "c1")
+    with toy.db() as db:
+        after = {s for (s,) in db.execute("SELECT stage FROM stage_state")}
+    assert "parse" not in after and "scale" not in after
+    rows = {(r["stage"], r["clip"]): r["state"] for r in toy.plan()}
+    assert rows[("total", "*")] == "stale" and ("parse", "c1") not in rows

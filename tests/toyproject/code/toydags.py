@@ -12,3 +12,7 @@ dag = Dag("toy", sources=[Source("raw", pattern="*.txt"), Source("meta", pattern
 from toystages.probe import threads  # noqa: E402
 
 probe_dag = Dag("probe", sources=[Source("raw", pattern="*.txt")], stages=[threads])
+
+from toystages.split import collide  # noqa: E402
+
+collide_dag = Dag("collide", sources=[Source("raw", pattern="*.txt")], stages=[parse, scale, split, square, collide])

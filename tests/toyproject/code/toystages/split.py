@@ -15,3 +15,9 @@ def split(values, clip_id):
 @stage(name="square", version="1", inputs={"values": Input("split")}, output=VECTOR)
 def square(values):
     return np.square(values)
+
+
+@stage(name="collide", version="1", inputs={"values": Input("square")}, output=VECTOR, expand=True)
+def collide(values, clip_id):
+    """Every parent claims the same child id: all but one must be refused."""
+    return {"shared": values}
