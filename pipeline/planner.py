@@ -16,10 +16,11 @@ import hashlib
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
+from .cas import BlobStore
 from .codedigest import changed_files
 from .digest import merkle_root
+from .errors import DagError
 from .keys import StaticKey, quote, unit_key
-from .cas import BlobStore
 from .manifest import SEPARATOR, Head, Manifest
 from .sources import SourceFile
 from .stage import GLOBAL_UNIT, Stage
@@ -266,8 +267,6 @@ class Planner:
 
     def _set_units(self, stage: Stage, params: Any, avail: dict[str, Availability]) -> tuple[list[UnitPlan], dict[str, dict[str, str | None]]]:
         """Units of global and group stages: each sees a set of clips per port."""
-        if self.clip_glob is not None:
-            return [], {}
         primary = next(iter(stage.inputs))
         prim = avail[stage.inputs[primary].ref]
         clips = sorted(prim.files if prim.is_source else prim.digests)
@@ -280,7 +279,7 @@ class Planner:
             for g, members in groups.items():
                 stray = [m for m in members if m not in known]
                 if stray:
-                    raise ValueError(f"group_by of stage {stage.name!r} put unknown clip {stray[0]!r} in group {g!r}")
+                    raise DagError(f"group_by of stage {stage.name!r} put unknown clip {stray[0]!r} in group {g!r}")
         units: list[UnitPlan] = []
         digests: dict[str, dict[str, str | None]] = {}
         for group, members in sorted(groups.items()):
