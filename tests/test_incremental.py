@@ -192,9 +192,9 @@ def test_source_change_reason_and_clip_filter(toy):
 
 
 def test_source_rescan_reuses_memoised_digests(toy):
+    from pipeline.dag import Source
     from pipeline.manifest import Manifest
     from pipeline.sources import scan_source
-    from pipeline.dag import Source
 
     toy.run()
     m = Manifest(toy.root / ".motionpipe" / "manifest.sqlite", readonly=True)

@@ -1,10 +1,11 @@
 """The toy DAG used by the engine tests."""
 
-from pipeline import Dag, Source
 from toystages.parse import parse
 from toystages.reduce import bucket, labelled, offset, positive, total
 from toystages.scale import scale
 from toystages.split import split, square
+
+from pipeline import Dag, Source
 
 dag = Dag("toy", sources=[Source("raw", pattern="*.txt"), Source("meta", pattern="*.json")],
           stages=[parse, scale, split, square, total, offset, bucket, labelled, positive])
