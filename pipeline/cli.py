@@ -78,7 +78,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     ws = _workspace(args)
     dag = ws.load_dag(args.dag)
-    plans = plan_all(ws, dag, args.stage or None, args.clips, args.retry_quarantined)
+    plans = plan_all(ws, dag, args.stage or None, args.clips, args.retry_quarantined, args.dag)
     rows = [{"stage": p.stage.name, "clip": u.unit, "state": u.state, "reason": u.reason}
             for p in plans for u in p.units if u.state != "fresh"]
     rows += [{"stage": p.stage.name, "clip": unit, "state": "removed", "reason": "no longer produced upstream"}

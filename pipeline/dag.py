@@ -106,9 +106,37 @@ class Dag:
         return [s for s in self.stages if any(i.ref == name for i in s.inputs.values())]
 
 
+def _module_and_attr(spec: str) -> tuple[str, str]:
+    module_name, _, attr = spec.partition(":") if ":" in spec else (f"dags.{spec}", ":", "dag")
+    return module_name, attr or "dag"
+
+
+def known_stage_names(spec: str) -> set[str]:
+    """Stage names of every DAG in the module of ``spec`` and in the ``dags`` package: a
+    ``[params.<stage>]`` table naming none of them is a typo."""
+    import pkgutil
+
+    modules = {_module_and_attr(spec)[0]}
+    try:
+        package = importlib.import_module("dags")
+        modules.update(f"dags.{m.name}" for m in pkgutil.iter_modules(package.__path__))
+    except ModuleNotFoundError:
+        pass
+    names: set[str] = set()
+    for module_name in sorted(modules):
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError:
+            continue
+        for value in vars(module).values():
+            if isinstance(value, Dag):
+                names.update(value.stage_map)
+    return names
+
+
 def load_dag(spec: str) -> Dag:
     """Import a DAG: ``name`` means ``dags.<name>:dag``; ``module:attribute`` is taken as is."""
-    module_name, _, attr = spec.partition(":") if ":" in spec else (f"dags.{spec}", ":", "dag")
+    module_name, attr = _module_and_attr(spec)
     try:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:

@@ -98,6 +98,7 @@ class Runner:
         self.keep_going = cfg.keep_going if options.keep_going is None else options.keep_going
         self.failures: list[tuple[str, str, str]] = []
         self.stop = False
+        self.recorded: set[str] = set()  # stages whose clean state this run recorded
         self._executor: Executor | None = None
 
     # -- executor lifecycle ---------------------------------------------------------------
@@ -113,7 +114,7 @@ class Runner:
 
     # -- main loop ----------------------------------------------------------------------------
     def run(self, dag: Dag, manifest: Manifest) -> RunSummary:
-        params = self.ws.bind_params(dag)
+        params = self.ws.bind_params(dag, self.opt.dag)
         statics = self.ws.static_keys(dag, params)
         self.ws.blobs.ensure()
         self.ws.blobs.clear_tmp()
@@ -135,7 +136,6 @@ class Runner:
             faults.checkpoint("after_scan")
             avail = self.ws.source_availability(scans)
             planner = Planner(manifest, self.ws.blobs, set(dag.sources), self.opt.clips, self.opt.retry_quarantined)
-            self.recorded: set[str] = set()
             selected = dag.upstream(self.opt.stages) if self.opt.stages else dag.stages
             for st in selected:
                 if self.stop:
@@ -151,6 +151,10 @@ class Runner:
                 summaries.append(summary)
             manifest.confirm_stage_states(self.ws.blobs.signature(), planner.cas_signature,
                                           planner.verified_states | self.recorded)
+        except BaseException:
+            manifest.finish_run(run_id, "error", sum(s.executed for s in summaries),
+                                sum(s.cached for s in summaries), len(self.failures))
+            raise
         finally:
             self._reset_executor()
         result = RunSummary(run_id, summaries, self.failures, aborted=self.stop)

@@ -6,6 +6,7 @@ static key, scans sources, and builds the planner's view of what exists.
 
 from __future__ import annotations
 
+import functools
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +14,7 @@ from typing import Any
 
 from .cas import BlobStore
 from .config import Config, find_config, load_config
-from .dag import Dag, load_dag
+from .dag import Dag, known_stage_names, load_dag
 from .environment import environment, environment_digest
 from .errors import ConfigError
 from .keys import StaticKey, static_key
@@ -38,7 +39,7 @@ class Workspace:
     def store(self) -> Path:
         return self.config.store
 
-    @property
+    @functools.cached_property
     def blobs(self) -> BlobStore:
         return BlobStore(self.store)
 
@@ -70,12 +71,17 @@ class Workspace:
                                   f"(DAG {dag.name!r} reads source {src!r})")
         return dag
 
-    def bind_params(self, dag: Dag) -> dict[str, Any]:
+    def bind_params(self, dag: Dag, spec: str | None = None) -> dict[str, Any]:
+        """Bound params of every stage of ``dag``. Tables for stages of other DAGs (one toml often
+        serves several) are left alone; a table naming no stage of any DAG is an error."""
         name = self.config.path.name
-        for stage_name in self.config.params:
-            if stage_name not in dag.stage_map:
-                raise ConfigError(f"{name}: params.{stage_name}: DAG {dag.name!r} has no stage {stage_name!r} "
-                                  f"(stages: {', '.join(dag.stage_map)})")
+        others = [s for s in self.config.params if s not in dag.stage_map]
+        if others:
+            known = known_stage_names(spec or self.config.dag or dag.name)
+            for stage_name in others:
+                if stage_name not in known:
+                    raise ConfigError(f"{name}: params.{stage_name}: no DAG has a stage {stage_name!r} "
+                                      f"(DAG {dag.name!r} has: {', '.join(dag.stage_map)})")
         bound: dict[str, Any] = {}
         for st in dag.stages:
             table = self.config.params.get(st.name, {})
@@ -125,9 +131,9 @@ def stage_availability(plan: StagePlan, upstream: dict[str, Availability]) -> Av
 
 
 def plan_all(ws: Workspace, dag: Dag, stages: list[str] | None = None, clip_glob: str | None = None,
-             retry_quarantined: bool = False) -> list[StagePlan]:
+             retry_quarantined: bool = False, spec: str | None = None) -> list[StagePlan]:
     """Dry-run planning of every selected stage (nothing is executed or written)."""
-    params = ws.bind_params(dag)
+    params = ws.bind_params(dag, spec)
     statics = ws.static_keys(dag, params)
     # Before the first run there is no manifest: plan against an empty in-memory one (writes nothing).
     manifest = ws.manifest(readonly=True) if ws.manifest_path.exists() else Manifest(":memory:")

@@ -35,7 +35,7 @@ def test_help_is_fast_and_imports_nothing_heavy():
     ("[sources.extra]\npath = 'nowhere'", "pipeline.toml: sources.extra.path: "),
     ("[params.scale]\nfactr = 2.0", "pipeline.toml: params.scale.factr: unknown parameter"),
     ("[params.scale]\nfactor = 'big'", "pipeline.toml: params.scale.factor must be a number"),
-    ("[params.nosuch]\nx = 1", "pipeline.toml: params.nosuch: DAG 'toy' has no stage 'nosuch'"),
+    ("[params.nosuch]\nx = 1", "pipeline.toml: params.nosuch: no DAG has a stage 'nosuch'"),
     ("[run\n", "pipeline.toml: not valid TOML"),
 ])
 def test_malformed_config_gives_one_line_naming_the_key(toy, snippet, expected):
@@ -50,6 +50,11 @@ def test_malformed_config_gives_one_line_naming_the_key(toy, snippet, expected):
         assert len(lines) == 1, out.stderr
         assert expected in lines[0]
         assert "Traceback" not in out.stderr
+
+
+def test_params_of_another_dags_stages_are_allowed(toy):
+    toy.set_params("[params.scale]\nfactor = 3.0")
+    toy.run("--dag", "toydags:probe_dag")  # probe_dag has no 'scale' stage: the table is for 'toy'
 
 
 def test_missing_source_folder_is_named(toy):
