@@ -154,7 +154,13 @@ def cmd_explain(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     from .inspect import verify
 
-    problems, checked = verify(_workspace(args), repair=args.repair)
+    from .progress import make_reporter
+
+    reporter = make_reporter(log_json=args.log_json, quiet=args.quiet)
+    try:
+        problems, checked = verify(_workspace(args), repair=args.repair, reporter=reporter)
+    finally:
+        reporter.close()
     for p in problems:
         print(p)
     print(f"verified {checked} blobs: " + ("all OK" if not problems else f"{len(problems)} problem(s)"))

@@ -8,6 +8,7 @@ from typing import Any
 
 from .errors import MotionpipeError
 from .lock import StoreLock
+from .progress import Reporter
 from .workspace import Workspace
 
 _HEX = re.compile(r"^[0-9a-f]{8,64}$")
@@ -113,7 +114,7 @@ def explain(ws: Workspace, target: str, full: bool = False) -> dict[str, Any]:
         m.close()
 
 
-def verify(ws: Workspace, repair: bool = False) -> tuple[list[str], int]:
+def verify(ws: Workspace, repair: bool = False, reporter: Reporter | None = None) -> tuple[list[str], int]:
     """Re-hash every blob; check every referenced output exists. Returns (problems, blobs checked).
 
     With ``repair``, corrupt blobs are deleted (under the run lock) so the next run rebuilds them.
@@ -129,7 +130,11 @@ def verify(ws: Workspace, repair: bool = False) -> tuple[list[str], int]:
         m.close()
     stored = sorted(blobs.digests())
     stored_set = set(stored)
-    for digest in stored:
+    reporter = reporter or Reporter()
+    reporter.stage_start("verify", len(stored), 0)
+    for i, digest in enumerate(stored, 1):
+        if i % 256 == 0 or i == len(stored):
+            reporter.advance("verify", 256 if i % 256 == 0 else i % 256)
         actual = blobs.verify(digest)
         if actual is not None:
             who = ", ".join(users.get(digest, [])[:3]) or "no current output"
@@ -142,6 +147,7 @@ def verify(ws: Workspace, repair: bool = False) -> tuple[list[str], int]:
     for digest, who in sorted(users.items()):
         if digest not in stored_set:
             problems.append(f"MISSING blob {digest} (used by {', '.join(who[:3])}); the next run rebuilds it")
+    reporter.stage_end("verify", {"blobs": len(stored), "problems": len(problems)})
     return problems, len(stored)
 
 

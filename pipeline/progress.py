@@ -33,7 +33,7 @@ class LineReporter(Reporter):
         now = time.monotonic()
         self._state[stage] = [total, 0, now, now]
         if total:
-            self._print(f"[{stage}] {total} to run, {skipped} up to date")
+            self._print(f"[{stage}] {total} to do, {skipped} up to date")
 
     def advance(self, stage: str, n: int) -> None:
         st = self._state[stage]
