@@ -270,7 +270,21 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--stage", help="needed when the clip is quarantined in several stages")
     q.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_quarantine)
+    add_plugin_commands(sub)
     return parser
+
+
+PLUGIN_GROUP = "motionpipe.commands"
+
+
+def add_plugin_commands(sub: Any) -> None:
+    """Commands contributed by installed packages (entry points in ``motionpipe.commands``: a
+    function taking the subparsers object). The engine's own commands stay domain-free; the
+    project's dataset commands (convert, inspect, synth, ...) register themselves this way."""
+    from importlib.metadata import entry_points
+
+    for ep in sorted(entry_points(group=PLUGIN_GROUP), key=lambda e: e.name):
+        ep.load()(sub)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

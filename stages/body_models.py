@@ -1,0 +1,643 @@
+"""SMPL-family body models (through the ``smplx`` package) and a default rest skeleton.
+
+Two ways to get joint positions:
+
+* With a model file: :func:`load_body_model` reads an SMPL (24 joints), SMPL-H (52) or SMPL-X (55)
+  model file, checks it and builds the real ``smplx`` model on the CPU in an explicit dtype;
+  :func:`joints_from_pose` runs it over a clip's frames in chunks and returns (T, J, 3) numpy
+  joints; :func:`rest_joints` gives the shaped rest skeleton ``J_regressor @ (v_template +
+  shapedirs . betas)`` (DSAG's "mean_pose"). AMASS motions use SMPL-H, ExPose/DSAG use SMPL-X
+  (shared/docs/sources.md §4.2, models_dsag_umcvae.md §1.1).
+* Without one: :func:`default_rest_offsets` builds a 24-joint SMPL-layout T-pose skeleton from
+  published segment-length ratios (Winter 2009, after Drillis & Contini 1966) for a given stature;
+  clips built on it should record :data:`DEFAULT_REST_PROVENANCE`.
+
+Model files, as ``smplx`` 0.1.28 reads them (its ``body_models.py``):
+
+* keys every type needs: ``v_template`` (V,3), ``f`` (F,3), ``J_regressor`` (J,V) (dense or
+  scipy.sparse), ``weights`` (V,J), ``kintree_table`` (2,J) (row 0 = parents), ``shapedirs``
+  (V,3,S), ``posedirs`` (V,3,9(J-1));
+* SMPL-H and SMPL-X add the hand PCA arrays ``hands_components{l,r}`` (45,45) and
+  ``hands_mean{l,r}`` (45,); SMPL-X adds ``lmk_faces_idx`` and ``lmk_bary_coords`` and keeps its
+  10 (or 100) expression directions in ``shapedirs`` after the 10 (or 300) shape directions;
+* containers: SMPL ``.pkl`` (we also accept ``.npz``), SMPL-H ``.pkl`` or ``.npz``, SMPL-X
+  ``.npz`` or ``.pkl``. Pickles are Python-2 pickles (read with latin1); the original SMPL and
+  SMPL-H pickles contain chumpy objects and must be cleaned first (smplx's ``tools/clean_ch.py``).
+  Pickles can run code when read: load only model files you trust.
+* AMASS's "extended SMPL+H" ``model.npz`` has no hand PCA arrays; with ``use_pca=False`` (the
+  default, AMASS stores full axis-angle hand poses) we supply identity components and zero means.
+
+Notes on ``smplx`` 0.1.28 behaviour that matter downstream:
+
+* It converts every model array to float32 before building its buffers, so a float64 model
+  computes in float64 on float32-rounded model data.
+* A model whose ``shapedirs`` has fewer than 300 shape columns exposes at most 10 betas (AMASS's
+  16-beta SMPL+H included); asking for more is an error here rather than a silent truncation.
+* Its extra vertex-picked keypoints (OpenPose face/feet/fingertips, SMPL-X face landmarks) are
+  not returned: :func:`joints_from_pose` returns the J kinematic-tree joints only, and the
+  vertex-picked keypoints are switched off when loading (their vertex ids only exist on the
+  full-resolution meshes).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import os
+import pickle
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from pipeline.errors import MotionpipeError
+from schemas.skeletons import SMPL_24, SMPLH_52, SMPLX_55
+
+__all__ = [
+    "BodyModelConfig", "BodyModel", "BodyModelError", "BodyModelFileNotFound",
+    "load_body_model", "joints_from_pose", "rest_joints",
+    "SMPL24_JOINT_NAMES", "SMPL24_PARENTS", "SMPLH52_PARENTS", "SMPLX55_PARENTS", "MODEL_PARENTS",
+    "DEFAULT_STATURE", "DEFAULT_REST_PROVENANCE", "WINTER_HEAD_JOINT_TO_VERTEX",
+    "default_rest_offsets", "default_rest_joints", "default_rest_provenance",
+]
+
+log = logging.getLogger(__name__)
+
+# ------------------------------------------------------------------------------------------------
+# Kinematic trees: from the skeleton library (schemas/skeletons.py, sources.md §6.1-6.3)
+# ------------------------------------------------------------------------------------------------
+
+SMPL24_JOINT_NAMES = SMPL_24.names
+SMPL24_PARENTS = SMPL_24.parents
+SMPLH52_PARENTS = SMPLH_52.parents
+SMPLX55_PARENTS = SMPLX_55.parents
+MODEL_PARENTS = {"smpl": SMPL24_PARENTS, "smplh": SMPLH52_PARENTS, "smplx": SMPLX55_PARENTS}
+
+# Body pose joints (after the root) and hand joints per side, as smplx's forward() expects them.
+_BODY_POSE_JOINTS = {"smpl": 23, "smplh": 21, "smplx": 21}
+_HAND_JOINTS = 15
+_FILE_PREFIX = {"smpl": "SMPL", "smplh": "SMPLH", "smplx": "SMPLX"}
+
+# ------------------------------------------------------------------------------------------------
+# Errors and configuration
+# ------------------------------------------------------------------------------------------------
+
+
+class BodyModelError(MotionpipeError):
+    """A body-model file is missing, unreadable or malformed, or inputs do not fit the model."""
+
+
+class BodyModelFileNotFound(BodyModelError, FileNotFoundError):
+    """No model file exists where the configuration points."""
+
+
+ModelType = Literal["smpl", "smplh", "smplx"]
+Gender = Literal["neutral", "male", "female"]
+
+
+@dataclass(frozen=True)
+class BodyModelConfig:
+    """Which body model to load and how.
+
+    ``path`` is a model file, or a folder searched the way ``smplx`` does
+    (``<TYPE>_<GENDER>.pkl|npz``, also inside a ``smpl``/``smplh``/``smplx`` sub-folder) and the
+    way AMASS ships SMPL+H (``<gender>/model.npz``). ``num_betas`` is how many shape coefficients
+    the model uses. ``flat_hand_mean=True`` means hand poses are relative to the flat hand (AMASS
+    and ExPose/DSAG); ``use_pca`` switches hand poses to ``num_pca_comps`` PCA coefficients.
+    ``chunk_frames`` bounds how many frames one forward pass skins (memory: an SMPL-X frame
+    needs about 1 MB).
+    """
+
+    model_type: ModelType
+    path: str | os.PathLike
+    gender: Gender = "neutral"
+    num_betas: int = 10
+    dtype: Literal["float32", "float64"] = "float32"
+    flat_hand_mean: bool = True
+    use_pca: bool = False
+    num_pca_comps: int = 6
+    chunk_frames: int = 256
+
+    def __post_init__(self) -> None:
+        if self.model_type not in MODEL_PARENTS:
+            raise BodyModelError(f"model_type must be one of smpl, smplh, smplx, got {self.model_type!r}")
+        if self.gender not in ("neutral", "male", "female"):
+            raise BodyModelError(f"gender must be neutral, male or female, got {self.gender!r}")
+        if self.dtype not in ("float32", "float64"):
+            raise BodyModelError(f"dtype must be float32 or float64, got {self.dtype!r}")
+        for name in ("num_betas", "num_pca_comps", "chunk_frames"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise BodyModelError(f"{name} must be a positive integer, got {value!r}")
+        if self.num_pca_comps > 45:
+            raise BodyModelError(f"num_pca_comps must be at most 45, got {self.num_pca_comps}")
+
+
+@dataclass(frozen=True, eq=False)
+class BodyModel:
+    """A loaded ``smplx`` model (``module``) with what the pipeline needs to know about it."""
+
+    config: BodyModelConfig
+    path: Path
+    module: Any = field(repr=False)  # smplx.SMPL / SMPLH / SMPLX, in eval mode, CPU
+    parents: tuple[int, ...]
+    num_betas: int
+
+    @property
+    def model_type(self) -> str:
+        return self.config.model_type
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.parents)
+
+    @property
+    def provenance(self) -> str:
+        """One line for clip records: which model file and settings produced the joints."""
+        import smplx
+
+        version = getattr(smplx, "__version__", None) or _dist_version("smplx")
+        return (f"{self.model_type} body model {self.path.name} (gender {self.config.gender}, "
+                f"{self.num_betas} betas, flat_hand_mean={self.config.flat_hand_mean}), "
+                f"smplx {version}")
+
+
+def _dist_version(name: str) -> str:
+    try:
+        from importlib.metadata import version
+
+        return version(name)
+    except Exception:  # noqa: BLE001 - a version string is informative only
+        return "unknown"
+
+
+# ------------------------------------------------------------------------------------------------
+# Loading
+# ------------------------------------------------------------------------------------------------
+
+
+def _candidate_files(config: BodyModelConfig) -> list[Path]:
+    root = Path(config.path)
+    if not root.is_dir():
+        return [root]
+    prefix = _FILE_PREFIX[config.model_type]
+    names = [f"{prefix}_{config.gender.upper()}.{ext}" for ext in ("npz", "pkl")]
+    out = [root / n for n in names] + [root / config.model_type / n for n in names]
+    if config.model_type == "smplh":  # AMASS / human_body_prior layout
+        out += [root / config.gender / "model.npz", root / "smplh" / config.gender / "model.npz"]
+    return out
+
+
+def _resolve_file(config: BodyModelConfig) -> Path:
+    candidates = _candidate_files(config)
+    for path in candidates:
+        if path.is_file():
+            return path
+    if len(candidates) == 1:
+        raise BodyModelFileNotFound(f"{config.model_type} model file {candidates[0]} does not exist")
+    tried = ", ".join(str(p) for p in candidates)
+    raise BodyModelFileNotFound(
+        f"no {config.model_type} model file for gender {config.gender} in {config.path} (tried {tried})")
+
+
+def _read_model_file(path: Path) -> dict[str, Any]:
+    """The file's arrays as a dict; every read failure becomes a BodyModelError naming the file."""
+    suffix = path.suffix.lower()
+    if suffix not in (".pkl", ".npz"):
+        raise BodyModelError(f"{path}: unsupported model file type {suffix or '(none)'!r}; "
+                             "expected .pkl or .npz")
+    try:
+        if suffix == ".pkl":
+            with open(path, "rb") as fh:
+                data = pickle.load(fh, encoding="latin1")
+            if not isinstance(data, dict):
+                raise BodyModelError(f"{path}: expected a pickled dict of model arrays, "
+                                     f"got {type(data).__name__}")
+            return data
+        with np.load(path, allow_pickle=True) as npz:
+            return {key: npz[key] for key in npz.files}
+    except BodyModelError:
+        raise
+    except ModuleNotFoundError as exc:
+        if exc.name and exc.name.split(".")[0] == "chumpy":
+            raise BodyModelError(
+                f"{path}: the pickle contains chumpy objects; convert it to plain numpy arrays "
+                "(smplx's tools/clean_ch.py) or install chumpy") from exc
+        raise BodyModelError(f"{path}: cannot read model file: {exc}") from exc
+    except Exception as exc:  # noqa: BLE001 - any read failure means a damaged file
+        raise BodyModelError(f"{path}: cannot read model file (truncated or corrupt?): "
+                             f"{type(exc).__name__}: {exc}") from exc
+
+
+def _shape(value: Any) -> tuple[int, ...] | None:
+    shape = getattr(value, "shape", None)
+    return tuple(int(s) for s in shape) if shape is not None else None
+
+
+def _dense(value: Any) -> np.ndarray:
+    if hasattr(value, "toarray"):  # scipy.sparse
+        return np.asarray(value.toarray())
+    return np.asarray(value)
+
+
+def _check_model_arrays(data: dict[str, Any], path: Path, config: BodyModelConfig) -> None:
+    """Raise a BodyModelError naming the file and the offending key unless the arrays fit."""
+    kind = config.model_type
+    parents = MODEL_PARENTS[kind]
+    n_joints = len(parents)
+    required = ["v_template", "f", "J_regressor", "weights", "kintree_table", "shapedirs", "posedirs"]
+    if kind == "smplx":
+        required += ["hands_componentsl", "hands_componentsr", "hands_meanl", "hands_meanr",
+                     "lmk_faces_idx", "lmk_bary_coords"]
+    elif kind == "smplh" and config.use_pca:
+        required += ["hands_componentsl", "hands_componentsr", "hands_meanl", "hands_meanr"]
+    missing = [k for k in required if k not in data]
+    if missing:
+        hint = ""
+        if kind == "smplh" and any(k.startswith("hands_") for k in missing):
+            hint = " (AMASS's SMPL+H model.npz has no hand PCA arrays: use use_pca=False)"
+        raise BodyModelError(f"{path}: not a {kind} model file: missing {', '.join(missing)}{hint}")
+
+    def fail(key: str, why: str) -> None:
+        raise BodyModelError(f"{path}: {kind} model key {key!r} {why}")
+
+    v_shape = _shape(data["v_template"])
+    if v_shape is None or len(v_shape) != 2 or v_shape[1] != 3 or v_shape[0] < 1:
+        fail("v_template", f"must be (V, 3), got {v_shape}")
+    n_verts = v_shape[0]
+    expect = {
+        "J_regressor": (n_joints, n_verts),
+        "weights": (n_verts, n_joints),
+        "kintree_table": (2, n_joints),
+        "posedirs": (n_verts, 3, 9 * (n_joints - 1)),
+    }
+    for key, want in expect.items():
+        got = _shape(data[key])
+        if got != want:
+            extra = ""
+            if key in ("J_regressor", "kintree_table") and got and len(got) == 2:
+                joints = got[0] if key == "J_regressor" else got[1]
+                extra = f" ({joints} joints; a {kind} model has {n_joints})"
+            fail(key, f"must be {want}, got {got}{extra}")
+    sd = _shape(data["shapedirs"])
+    if sd is None or len(sd) != 3 or sd[:2] != (n_verts, 3) or sd[2] < 1:
+        fail("shapedirs", f"must be ({n_verts}, 3, S), got {sd}")
+    n_shape = sd[2]
+    if kind == "smplx":
+        if n_shape < 20:
+            fail("shapedirs", f"has {n_shape} columns; SMPL-X needs at least 10 shape + 10 expression")
+        n_shape = 300 if n_shape >= 400 else 10
+    if config.num_betas > n_shape:
+        fail("shapedirs", f"has {n_shape} shape directions, fewer than num_betas={config.num_betas}")
+    faces = np.asarray(data["f"])
+    if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
+        fail("f", f"must be an integer (F, 3) array, got {faces.dtype} {faces.shape}")
+    if faces.size and (faces.min() < 0 or faces.max() >= n_verts):
+        fail("f", f"indexes vertices outside 0..{n_verts - 1}")
+    file_parents = np.asarray(data["kintree_table"])[0].astype(np.int64)
+    wrong = [j for j in range(1, n_joints) if file_parents[j] != parents[j]]
+    if wrong:
+        j = wrong[0]
+        fail("kintree_table", f"does not describe the {kind} tree: joint {j} has parent "
+             f"{file_parents[j]}, expected {parents[j]} ({len(wrong)} joints differ)")
+    for key in ("v_template", "weights", "shapedirs", "posedirs"):
+        arr = np.asarray(data[key])
+        if not np.issubdtype(arr.dtype, np.number) or not np.isfinite(arr).all():
+            fail(key, "contains non-numeric, NaN or infinite values")
+    if not np.isfinite(_dense(data["J_regressor"])).all():
+        fail("J_regressor", "contains NaN or infinite values")
+    for side in "lr":
+        comp_key, mean_key = f"hands_components{side}", f"hands_mean{side}"
+        if comp_key in data:
+            comp = _shape(data[comp_key])
+            if comp is None or len(comp) != 2 or comp[1] != 3 * _HAND_JOINTS:
+                fail(comp_key, f"must be (N, 45), got {comp}")
+            if config.use_pca and comp[0] < config.num_pca_comps:
+                fail(comp_key, f"has {comp[0]} components, fewer than num_pca_comps={config.num_pca_comps}")
+        if mean_key in data and _shape(data[mean_key]) != (3 * _HAND_JOINTS,):
+            fail(mean_key, f"must be (45,), got {_shape(data[mean_key])}")
+    if kind == "smplx":
+        lmk = np.asarray(data["lmk_faces_idx"])
+        if lmk.ndim != 1 or (lmk.size and (lmk.min() < 0 or lmk.max() >= faces.shape[0])):
+            fail("lmk_faces_idx", f"must be (L,) face indices below {faces.shape[0]}")
+        if _shape(data["lmk_bary_coords"]) != (lmk.shape[0], 3):
+            fail("lmk_bary_coords", f"must be ({lmk.shape[0]}, 3), got {_shape(data['lmk_bary_coords'])}")
+
+
+class _Struct:
+    """Attribute access to a dict of model arrays (what smplx's data_struct argument expects)."""
+
+    def __init__(self, data: dict[str, Any]):
+        self.__dict__.update(data)
+
+
+def load_body_model(config: BodyModelConfig) -> BodyModel:
+    """Check the model file ``config`` points at and build the ``smplx`` model from it.
+
+    CPU, eval mode, ``config.dtype``. Raises :class:`BodyModelFileNotFound` when no file exists
+    and :class:`BodyModelError` (naming the file and the reason) when it cannot be read, is not a
+    model of ``config.model_type``, or does not support ``config.num_betas``.
+    """
+    import torch
+
+    try:
+        import smplx
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise BodyModelError("the smplx package is not installed (pip install smplx==0.1.28)") from exc
+
+    path = _resolve_file(config)
+    data = _read_model_file(path)
+    _check_model_arrays(data, path, config)
+    dtype = torch.float32 if config.dtype == "float32" else torch.float64
+    ext = path.suffix.lower().lstrip(".")
+    kwargs = dict(gender=config.gender, num_betas=config.num_betas, dtype=dtype, batch_size=1)
+    if config.model_type != "smpl":
+        kwargs.update(use_pca=config.use_pca, num_pca_comps=config.num_pca_comps,
+                      flat_hand_mean=config.flat_hand_mean, ext=ext)
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(captured):  # smplx prints its shape-space warnings
+            if config.model_type == "smpl":
+                module = smplx.SMPL(str(path), data_struct=_Struct(data), **kwargs)
+            elif config.model_type == "smplh":
+                if "hands_componentsl" not in data:  # AMASS model.npz: axis-angle hands only
+                    data = dict(data)
+                    for side in "lr":
+                        data[f"hands_components{side}"] = np.eye(3 * _HAND_JOINTS)
+                        data[f"hands_mean{side}"] = np.zeros(3 * _HAND_JOINTS)
+                module = smplx.SMPLH(str(path), data_struct=_Struct(data), **kwargs)
+            else:  # SMPLX reads the file itself (it takes no data_struct)
+                module = smplx.SMPLX(str(path), use_face_contour=False, **kwargs)
+    except Exception as exc:  # noqa: BLE001 - report which file smplx choked on
+        raise BodyModelError(f"{path}: smplx could not build a {config.model_type} model: "
+                             f"{type(exc).__name__}: {exc}") from exc
+    for line in captured.getvalue().splitlines():
+        if line.strip():
+            log.debug("smplx: %s", line.strip())
+    if module.num_betas < config.num_betas:
+        raise BodyModelError(
+            f"{path}: smplx {_dist_version('smplx')} exposes only {module.num_betas} betas for this "
+            f"model (its shapedirs has {np.asarray(data['shapedirs']).shape[-1]} columns), fewer "
+            f"than num_betas={config.num_betas}; use num_betas={module.num_betas}")
+    # Vertex-picked keypoints index the full-resolution meshes and are not returned: switch off.
+    module.vertex_joint_selector.extra_joints_idxs = torch.zeros(0, dtype=torch.long)
+    module.eval()
+    for param in module.parameters():
+        param.requires_grad_(False)
+    return BodyModel(config=config, path=path, module=module, parents=MODEL_PARENTS[config.model_type],
+                     num_betas=int(module.num_betas))
+
+
+# ------------------------------------------------------------------------------------------------
+# Running the model
+# ------------------------------------------------------------------------------------------------
+
+
+def _frames_array(value: Any, name: str, n_frames: int | None, width: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 3 and arr.shape[-1] == 3 and arr.shape[1] * 3 == width:
+        arr = arr.reshape(arr.shape[0], width)
+    if arr.ndim != 2 or arr.shape[1] != width:
+        raise BodyModelError(f"{name} must be (T, {width}), got {arr.shape}")
+    if n_frames is not None and arr.shape[0] != n_frames:
+        raise BodyModelError(f"{name} has {arr.shape[0]} frames, global_orient has {n_frames}")
+    if not np.isfinite(arr).all():
+        raise BodyModelError(f"{name} contains NaN or infinite values")
+    return arr
+
+
+def _betas_array(betas: Any, num_betas: int, n_frames: int) -> np.ndarray:
+    """(T, num_betas): one shape vector for the clip (B,) or one per frame (T, B); B <= num_betas
+    is zero-padded (the missing coefficients are 0); more coefficients than the model has is an
+    error, so that dropping AMASS's betas 10-15 is the caller's visible choice."""
+    if betas is None:
+        return np.zeros((n_frames, num_betas))
+    arr = np.asarray(betas, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = np.broadcast_to(arr, (n_frames, arr.shape[0]))
+    if arr.ndim != 2 or arr.shape[0] != n_frames:
+        raise BodyModelError(f"betas must be (B,) or (T={n_frames}, B), got {np.shape(betas)}")
+    if arr.shape[1] > num_betas:
+        raise BodyModelError(f"betas has {arr.shape[1]} coefficients but the model uses {num_betas}; "
+                             f"pass betas[..., :{num_betas}] to drop the rest explicitly")
+    if not np.isfinite(arr).all():
+        raise BodyModelError("betas contains NaN or infinite values")
+    out = np.zeros((n_frames, num_betas))
+    out[:, :arr.shape[1]] = arr
+    return out
+
+
+def _module_info(model: Any) -> tuple[Any, str, int, int, int]:
+    """(module, model_type, num_joints, num_betas, chunk) for a BodyModel or a bare smplx module."""
+    if isinstance(model, BodyModel):
+        return model.module, model.model_type, model.num_joints, model.num_betas, model.config.chunk_frames
+    import smplx
+
+    if isinstance(model, smplx.SMPLX):
+        kind = "smplx"
+    elif isinstance(model, smplx.SMPLH):
+        kind = "smplh"
+    elif isinstance(model, smplx.SMPL):
+        kind = "smpl"
+    else:
+        raise BodyModelError(f"expected a BodyModel or an smplx SMPL/SMPLH/SMPLX module, got {type(model).__name__}")
+    return model, kind, len(MODEL_PARENTS[kind]), int(model.num_betas), 256
+
+
+def joints_from_pose(model: BodyModel | Any, global_orient, body_pose, betas=None, transl=None, *,
+                     left_hand_pose=None, right_hand_pose=None, jaw_pose=None, leye_pose=None,
+                     reye_pose=None, expression=None) -> np.ndarray:
+    """Joint positions (T, J, 3) of the model's kinematic tree for a clip of T frames.
+
+    Axis-angle inputs: ``global_orient`` (T, 3); ``body_pose`` (T, 3n) or (T, n, 3) with n = 23
+    for SMPL and 21 for SMPL-H/SMPL-X; ``betas`` (B,) for the clip or (T, B) per frame (None =
+    zeros); ``transl`` (T, 3) (None = zeros). SMPL-H/SMPL-X only: ``left_hand_pose`` and
+    ``right_hand_pose`` (T, 45) axis-angle (or (T, num_pca_comps) with ``use_pca``); SMPL-X
+    only: ``jaw_pose``, ``leye_pose``, ``reye_pose`` (T, 3) and ``expression`` (T, E). Omitted
+    optional poses are zeros. Runs the real smplx forward pass (pose blend shapes and skinning
+    included) in chunks of ``config.chunk_frames`` frames, without gradients. J = 24 / 52 / 55;
+    the result has the model's dtype.
+    """
+    import torch
+
+    module, kind, n_joints, num_betas, chunk = _module_info(model)
+    dtype = module.shapedirs.dtype
+    go = _frames_array(global_orient, "global_orient", None, 3)
+    n_frames = go.shape[0]
+    n_body = _BODY_POSE_JOINTS[kind]
+    inputs = {
+        "global_orient": go,
+        "body_pose": _frames_array(body_pose, "body_pose", n_frames, 3 * n_body),
+        "betas": _betas_array(betas, num_betas, n_frames),
+        "transl": (np.zeros((n_frames, 3)) if transl is None
+                   else _frames_array(transl, "transl", n_frames, 3)),
+    }
+    optional = {"left_hand_pose": left_hand_pose, "right_hand_pose": right_hand_pose,
+                "jaw_pose": jaw_pose, "leye_pose": leye_pose, "reye_pose": reye_pose,
+                "expression": expression}
+    allowed = {"smpl": (), "smplh": ("left_hand_pose", "right_hand_pose"),
+               "smplx": tuple(optional)}[kind]
+    for name, value in optional.items():
+        if value is not None and name not in allowed:
+            raise BodyModelError(f"{name} was given but a {kind} model has no such input")
+    if kind != "smpl":
+        hand_width = module.num_pca_comps if module.use_pca else 3 * _HAND_JOINTS
+        widths = {"left_hand_pose": hand_width, "right_hand_pose": hand_width}
+        if kind == "smplx":
+            widths.update(jaw_pose=3, leye_pose=3, reye_pose=3,
+                          expression=int(module.num_expression_coeffs))
+        for name, width in widths.items():
+            value = optional[name]
+            inputs[name] = (np.zeros((n_frames, width)) if value is None
+                            else _frames_array(value, name, n_frames, width))
+
+    out = np.empty((n_frames, n_joints, 3), dtype=np.float32 if dtype == torch.float32 else np.float64)
+    with torch.no_grad():
+        for start in range(0, n_frames, chunk):
+            stop = min(start + chunk, n_frames)
+            batch = {k: torch.as_tensor(v[start:stop], dtype=dtype) for k, v in inputs.items()}
+            result = module(return_verts=False, **batch)
+            out[start:stop] = result.joints[:, :n_joints].cpu().numpy()
+    return out
+
+
+def rest_joints(model: BodyModel | Any, betas=None) -> np.ndarray:
+    """The shaped rest skeleton (J, 3): ``J_regressor @ (v_template + shapedirs . betas)``.
+
+    No pose blend shapes and no hand mean: joint positions of the zero pose, which is what DSAG's
+    ``mean_pose`` is. ``betas`` (B,) with B <= the model's num_betas (zero-padded); None = zeros.
+    """
+    import torch
+
+    module, _, n_joints, num_betas, _ = _module_info(model)
+    b = _betas_array(betas, num_betas, 1)
+    with torch.no_grad():
+        shaped = module.v_template + torch.einsum(
+            "l,vkl->vk", torch.as_tensor(b[0], dtype=module.shapedirs.dtype), module.shapedirs)
+        joints = module.J_regressor @ shaped
+    return joints[:n_joints].cpu().numpy()
+
+
+# ------------------------------------------------------------------------------------------------
+# Default rest skeleton (no body model)
+# ------------------------------------------------------------------------------------------------
+#
+# Segment ratios: Winter, D. A. (2009). Biomechanics and Motor Control of Human Movement, 4th ed.,
+# Wiley, ch. 4 "Anthropometry", Fig. 4.1 (segment lengths as fractions of body height H), which
+# reproduces Drillis, R. & Contini, R. (1966). Body Segment Parameters. Report 1166-03, School of
+# Engineering and Science, New York University. Heights are above the floor, standing upright.
+
+DEFAULT_STATURE = 1.70
+DEFAULT_REST_PROVENANCE = "default rest skeleton (Winter 2009 segment ratios, stature 1.70 m), no body model"
+
+_W_EYE_HEIGHT = 0.936
+_W_CHIN_HEIGHT = 0.870
+_W_SHOULDER_HEIGHT = 0.818
+_W_CHEST_HEIGHT = 0.720
+_W_HIP_HEIGHT = 0.530       # greater trochanter, taken as the hip joint centre height
+_W_KNEE_HEIGHT = 0.285
+_W_ANKLE_HEIGHT = 0.039
+_W_SHOULDER_WIDTH = 0.259
+_W_HIP_WIDTH = 0.191
+_W_UPPER_ARM = 0.186
+_W_FOREARM = 0.146
+_W_HAND = 0.108
+_W_FOOT_LENGTH = 0.152
+# (Thigh 0.245 and shank 0.246 are the hip-knee and knee-ankle height differences above.)
+
+# Where the figure gives no number, these are our own placement choices (not from Winter):
+_PELVIS_ABOVE_HIPS = 0.05           # SMPL's pelvis joint sits above the hip joint centres
+_HIP_JOINT_X = _W_HIP_WIDTH / 4     # hip joint centres halfway between mid-line and hip surface
+_SHOULDER_JOINT_X = 0.8 * _W_SHOULDER_WIDTH / 2   # joint centres medial of the acromion edge
+_COLLAR_X_FRACTION = 0.4            # collar joints at 40% of the shoulder joint's lateral offset
+_COLLAR_HEIGHT_FRACTION = 0.8       # ... and 80% of the way from chest to shoulder height
+_SPINE1_FRACTION, _SPINE2_FRACTION = 0.35, 0.80   # of the pelvis-to-chest height (spine3 = chest)
+_HEAD_JOINT_HEIGHT = (_W_CHIN_HEIGHT + _W_EYE_HEIGHT) / 2   # head joint between chin and eyes
+_NECK_HEIGHT = (_W_SHOULDER_HEIGHT + _W_CHIN_HEIGHT) / 2
+_FOOT_JOINT_FORWARD = 0.5 * _W_FOOT_LENGTH   # ankle a quarter foot from the heel, ball at 3/4
+_FOOT_JOINT_HEIGHT = _W_ANKLE_HEIGHT / 3
+_HAND_JOINT = 0.5 * _W_HAND                   # SMPL's hand joint is mid-hand
+
+# Head joint to the top of the head (vertex), as a fraction of stature: for checks and estimates.
+WINTER_HEAD_JOINT_TO_VERTEX = 1.0 - _HEAD_JOINT_HEIGHT
+
+
+def default_rest_provenance(stature: float = DEFAULT_STATURE) -> str:
+    """The provenance line for clips built on :func:`default_rest_offsets` at ``stature``."""
+    if abs(stature - DEFAULT_STATURE) < 5e-4:
+        return DEFAULT_REST_PROVENANCE
+    return f"default rest skeleton (Winter 2009 segment ratios, stature {stature:.2f} m), no body model"
+
+
+def _smpl24_rest_positions(h: float) -> np.ndarray:
+    """Absolute T-pose joint positions (24, 3), floor at y = 0, mid-line at x = z = 0."""
+    pos = np.zeros((24, 3))
+    pelvis_y = (_W_HIP_HEIGHT + _PELVIS_ABOVE_HIPS) * h
+    chest_y = _W_CHEST_HEIGHT * h
+    shoulder_y = _W_SHOULDER_HEIGHT * h
+    pos[0] = (0.0, pelvis_y, 0.0)
+    pos[3] = (0.0, pelvis_y + _SPINE1_FRACTION * (chest_y - pelvis_y), 0.0)
+    pos[6] = (0.0, pelvis_y + _SPINE2_FRACTION * (chest_y - pelvis_y), 0.0)
+    pos[9] = (0.0, chest_y, 0.0)
+    pos[12] = (0.0, _NECK_HEIGHT * h, 0.0)
+    pos[15] = (0.0, _HEAD_JOINT_HEIGHT * h, 0.0)
+    collar_y = chest_y + _COLLAR_HEIGHT_FRACTION * (shoulder_y - chest_y)
+    for side, (hip, knee, ankle, foot, collar, shoulder, elbow, wrist, hand) in (
+            (+1.0, (1, 4, 7, 10, 13, 16, 18, 20, 22)), (-1.0, (2, 5, 8, 11, 14, 17, 19, 21, 23))):
+        leg_x = side * _HIP_JOINT_X * h
+        pos[hip] = (leg_x, _W_HIP_HEIGHT * h, 0.0)
+        pos[knee] = (leg_x, _W_KNEE_HEIGHT * h, 0.0)
+        pos[ankle] = (leg_x, _W_ANKLE_HEIGHT * h, 0.0)
+        pos[foot] = (leg_x, _FOOT_JOINT_HEIGHT * h, _FOOT_JOINT_FORWARD * h)
+        arm_x = _SHOULDER_JOINT_X * h
+        pos[collar] = (side * _COLLAR_X_FRACTION * arm_x, collar_y, 0.0)
+        pos[shoulder] = (side * arm_x, shoulder_y, 0.0)
+        pos[elbow] = (side * (arm_x + _W_UPPER_ARM * h), shoulder_y, 0.0)
+        pos[wrist] = (side * (arm_x + (_W_UPPER_ARM + _W_FOREARM) * h), shoulder_y, 0.0)
+        pos[hand] = (side * (arm_x + (_W_UPPER_ARM + _W_FOREARM) * h + _HAND_JOINT * h), shoulder_y, 0.0)
+    return pos
+
+
+def _check_default_args(skeleton: str, stature: float) -> float:
+    if skeleton != "smpl24":
+        raise ValueError(f"no default rest skeleton for {skeleton!r}; only 'smpl24' is defined")
+    stature = float(stature)
+    if not np.isfinite(stature) or not 0.3 <= stature <= 2.8:
+        raise ValueError(f"stature must be a height in metres between 0.3 and 2.8, got {stature!r}")
+    return stature
+
+
+def default_rest_offsets(skeleton: str = "smpl24", stature: float = DEFAULT_STATURE) -> np.ndarray:
+    """Rest-pose joint offsets (24, 3) in metres for the SMPL 24-joint tree, without a body model.
+
+    ``offsets[j]`` is joint j's rest position minus its parent's (:data:`SMPL24_PARENTS`); the
+    root's offset is its rest position, the pelvis above the floor point (0, 0, 0), so that
+    identity-rotation forward kinematics stands the skeleton on the floor (the convention of
+    ``schemas.kinematics``). Axes as in SMPL: y up, +z forward (the way the body faces), +x to
+    the body's left; T-pose (arms horizontal along +-x, legs straight down).
+
+    Lengths scale linearly with ``stature`` from the segment ratios of Winter (2009, Fig. 4.1,
+    after Drillis & Contini 1966): thigh 0.245 H, shank 0.246 H, upper arm 0.186 H, forearm
+    0.146 H, hand 0.108 H, foot 0.152 H, shoulder width 0.259 H, hip width 0.191 H, and the
+    standing heights of hip, knee, ankle, chest, shoulder, chin and eye. The placement of joints
+    the figure does not locate (pelvis, spine, collars, joint centres inside the widths) is our
+    own choice and is marked in the source. Record :func:`default_rest_provenance` with clips
+    that use it. The skeleton is exactly left/right symmetric.
+    """
+    h = _check_default_args(skeleton, stature)
+    pos = _smpl24_rest_positions(h)
+    parents = np.array(SMPL24_PARENTS)
+    offsets = pos - pos[np.maximum(parents, 0)]
+    offsets[0] = pos[0]
+    return offsets
+
+
+def default_rest_joints(skeleton: str = "smpl24", stature: float = DEFAULT_STATURE) -> np.ndarray:
+    """Absolute rest joint positions (24, 3) of :func:`default_rest_offsets` (floor at y = 0)."""
+    offsets = default_rest_offsets(skeleton, stature)
+    pos = np.zeros_like(offsets)
+    for j, p in enumerate(SMPL24_PARENTS):  # parents precede children in SMPL order
+        pos[j] = offsets[j] if p < 0 else pos[p] + offsets[j]
+    return pos

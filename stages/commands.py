@@ -1,0 +1,202 @@
+"""Dataset commands of the ``motionpipe`` CLI: ``convert`` and ``inspect`` (entry point
+``motionpipe.commands``). Heavy imports happen inside the commands, never at registration."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+from pipeline.errors import MotionpipeError
+
+
+class InputError(MotionpipeError):
+    """A file given on the command line cannot be read; the message names it and why."""
+
+
+def _needs_index(path: Path, index: int | None, count: int) -> int:
+    if index is None:
+        raise InputError(f"{path}: holds {count} clips; pass --index N (0..{count - 1})")
+    if not 0 <= index < count:
+        raise InputError(f"{path}: --index {index} is out of range (0..{count - 1})")
+    return index
+
+
+def _read_ntu(path: Path, index: int | None) -> Any:
+    from stages.readers.ntu import read_ntu
+
+    return read_ntu(path)
+
+
+def _read_humanact12(path: Path, index: int | None) -> Any:
+    from stages.readers.humanact12 import read_raw_file
+
+    return read_raw_file(path)
+
+
+def _read_humanact12_pkl(path: Path, index: int | None) -> Any:
+    from stages.readers.humanact12 import HumanAct12Poses
+
+    poses = HumanAct12Poses(path)
+    return poses.read(_needs_index(path, index, len(poses)))
+
+
+def _read_uestc(path: Path, index: int | None) -> Any:
+    from stages.readers.uestc import UESTCReader
+
+    reader = UESTCReader(path.parent if path.is_file() else path)
+    return reader.read(_needs_index(path, index, len(reader)))
+
+
+# source name -> read(path, index) -> ClipRecord
+READERS: dict[str, Callable[[Path, int | None], Any]] = {
+    "ntu": _read_ntu, "humanact12": _read_humanact12, "humanact12-pkl": _read_humanact12_pkl, "uestc": _read_uestc,
+}
+
+
+def guess_source(path: Path) -> str:
+    """The source of a raw file from its name (``--source`` overrides)."""
+    if path.suffix == ".skeleton":
+        return "ntu"
+    if path.suffix == ".pkl" and "humanact12" in path.name.lower():
+        return "humanact12-pkl"
+    if path.is_dir() or path.name == "vibe_cache_refined.pkl":
+        return "uestc"
+    if path.suffix == ".npy":
+        return "humanact12"
+    raise InputError(f"{path}: cannot tell the source from the name; pass --source {{{','.join(READERS)}}}")
+
+
+def read_clip(path: Path, source: str | None, index: int | None) -> Any:
+    from stages.readers.errors import ReaderError
+    from stages.readers.uestc import DroppedClipError
+
+    if not path.exists():
+        raise InputError(f"{path}: no such file or folder")
+    source = source or guess_source(path)
+    try:
+        record = READERS[source](path, index)
+    except (ReaderError, DroppedClipError) as exc:
+        raise InputError(str(exc)) from None
+    return record.validate()
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from schemas.clip import write_npz
+    from schemas.skeletons import get_skeleton
+
+    record = read_clip(Path(args.path), args.source, args.index)
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_npz(record, str(out), list(get_skeleton(record.skeleton).names))
+    print(f"{out}: {record.clip_id}, {record.actors} actor(s) x {record.frames} frames x "
+          f"{record.joints.shape[2]} joints at {record.fps:g} fps ({record.skeleton})")
+    return 0
+
+
+def summary(record: Any) -> dict[str, Any]:
+    """What ``inspect`` prints about a clip."""
+    import numpy as np
+
+    joints = record.joints
+    finite = np.isfinite(joints).all(axis=(-1, -2))
+    extent = np.nanmax(joints, axis=(0, 1, 2)) - np.nanmin(joints, axis=(0, 1, 2)) if joints.size else []
+    return {"clip_id": record.clip_id, "source": record.source, "skeleton": record.skeleton,
+            "fps": record.fps, "frames": record.frames, "actors": record.actors, "joints": int(joints.shape[2]),
+            "seconds": round(record.frames / record.fps, 3) if record.fps else None,
+            "valid_frames_per_actor": [int(v) for v in record.valid.sum(axis=1)],
+            "finite_frames_per_actor": [int(v) for v in finite.sum(axis=1)],
+            "extent_m": [round(float(v), 3) for v in extent], "frame": record.frame,
+            "labels": record.labels, "captions": record.captions, "source_meta": record.source_meta,
+            "provenance": record.provenance, "channels": sorted(record.channels),
+            "rotations": record.rotations is not None, "root": record.root is not None}
+
+
+def load_converted(path: Path) -> Any:
+    """A ``convert`` output back as a ClipRecord (no pickle)."""
+    import numpy as np
+
+    from schemas.clip import ClipRecord
+
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["metadata"]))
+        record = {k: z[k] for k in z.files if k not in ("metadata", "fps", "joint_names")}
+    record["meta"] = meta
+    return ClipRecord.from_record(record)
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    path = Path(args.path)
+    if path.suffix == ".npz" and args.source is None:
+        try:
+            record = load_converted(path)
+        except (KeyError, ValueError, OSError) as exc:
+            raise InputError(f"{path}: not a motionpipe clip file ({exc})") from None
+    else:
+        record = read_clip(path, args.source, args.index)
+    info = summary(record)
+    if args.json:
+        print(json.dumps(info, indent=2, sort_keys=True))
+        return 0
+    print(f"{info['clip_id']}  ({info['source']}, skeleton {info['skeleton']}, frame {info['frame']})")
+    print(f"  {info['actors']} actor(s) x {info['frames']} frames x {info['joints']} joints at {info['fps']:g} fps"
+          f" = {info['seconds']} s")
+    print(f"  valid frames per actor: {info['valid_frames_per_actor']}; extent (m): {info['extent_m']}")
+    for label in info["labels"]:
+        print(f"  label {label['space']}: {label['id']} {label['name']}")
+    for cap in info["captions"][:5]:
+        print(f"  caption [{cap['start']}-{cap['end']} s]: {cap['text']}")
+    if info["source_meta"]:
+        print("  " + ", ".join(f"{k}={v}" for k, v in sorted(info["source_meta"].items())))
+    prov = info["provenance"]
+    if prov:
+        print(f"  from {prov.get('path')} (sha256 {str(prov.get('digest', ''))[:16]}), frames {prov.get('frame_range')}")
+    if info["channels"]:
+        print(f"  channels: {', '.join(info['channels'])}")
+    return 0
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    from stages.synth.datasets import SOURCES, synthesize
+
+    sources = args.sources or list(SOURCES)
+    try:
+        written = synthesize(Path(args.out), sources, args.clips, args.seed, quirks=args.quirks)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    for source, info in written.items():
+        print(f"{source}: " + ", ".join(f"{k}={v}" for k, v in info.items()))
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add the dataset commands to the ``motionpipe`` parser."""
+    p = sub.add_parser("synth", help="write synthetic raw datasets in each source's native format")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--clips", type=int, default=12, help="clips per source (default 12)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sources", nargs="+", metavar="SOURCE", help="default: all (humanact12 uestc ntu)")
+    p.add_argument("--quirks", action="store_true",
+                   help="include the real files' quirks (CRLF, empty frames, spurious bodies, NaN/zero rows, "
+                        "truncated files)")
+    p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("convert", help="convert one raw dataset file to a canonical clip .npz")
+    p.add_argument("--source", required=True, choices=sorted(READERS))
+    p.add_argument("path", help="the raw file (or, for uestc, the dataset folder)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.npz")
+    p.add_argument("--index", type=int, help="entry of a multi-clip pickle (humanact12-pkl, uestc)")
+    p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser("inspect", help="summarise a raw file or a converted .npz")
+    p.add_argument("path")
+    p.add_argument("--source", choices=sorted(READERS), help="read PATH with this reader")
+    p.add_argument("--index", type=int)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_inspect)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("use: motionpipe convert|inspect ...")

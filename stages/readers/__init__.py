@@ -1,0 +1,1 @@
+"""Readers of raw dataset files: each returns canonical ``schemas.clip.ClipRecord``s."""

@@ -1,0 +1,1 @@
+"""Synthetic raw datasets in each source's exact native format (``motionpipe synth``)."""
