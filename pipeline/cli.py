@@ -25,7 +25,8 @@ def _print_json(value: Any) -> None:
 def cmd_init(args: argparse.Namespace) -> int:
     from .scaffold import init_workspace
 
-    path = init_workspace(Path(args.dir), demo=args.demo, force=args.force)
+    example = "sources" if args.synthetic else ("demo" if args.demo else args.example)
+    path = init_workspace(Path(args.dir), example=example, force=args.force)
     print(f"workspace ready: {path}")
     print(f"next: motionpipe -C {args.dir} run")
     return 0
@@ -216,7 +217,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("init", help="scaffold a workspace with a pipeline.toml")
     p.add_argument("dir")
-    p.add_argument("--demo", action="store_true", help="also generate the demo clips and point the toml at them")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--demo", action="store_true", help="generate the toy demo clips (the 'demo' DAG)")
+    g.add_argument("--synthetic", action="store_true",
+                   help="generate synthetic raw datasets in their native formats (the 'sources' DAG)")
+    g.add_argument("--example", metavar="DAG", help="generate the example data of dags/DAG.py")
     p.add_argument("--force", action="store_true", help="overwrite an existing pipeline.toml")
     p.set_defaults(func=cmd_init)
 

@@ -30,8 +30,10 @@ keep_going = true           # quarantine failing clips and go on
 """
 
 
-def init_workspace(folder: Path, demo: bool = False, force: bool = False) -> Path:
-    """Write ``folder/pipeline.toml`` (and, with ``demo``, the demo clips it points at)."""
+def init_workspace(folder: Path, example: str | None = None, force: bool = False) -> Path:
+    """Write ``folder/pipeline.toml``. With ``example``, the DAG module ``dags.<example>`` first
+    generates its example data under ``folder`` (its ``example_workspace(folder)`` returns the
+    ``[sources]`` paths) and the toml runs that DAG."""
     folder = folder.resolve()
     config = folder / CONFIG_NAME
     if config.exists() and not force:
@@ -39,10 +41,12 @@ def init_workspace(folder: Path, demo: bool = False, force: bool = False) -> Pat
     folder.mkdir(parents=True, exist_ok=True)
     sources: dict[str, str] = {}
     dag = ""
-    if demo:
-        module = importlib.import_module("dags.demo")
+    if example:
+        module = importlib.import_module(f"dags.{example}")
+        if not hasattr(module, "example_workspace"):
+            raise ConfigError(f"DAG {example!r} has no example data to generate")
         sources = module.example_workspace(folder)
-        dag = "demo"
+        dag = example
     lines = [f'[sources.{name}]\npath = "{path}"\n' for name, path in sorted(sources.items())]
     text = TEMPLATE.format(dag=dag, sources="\n".join(lines) or "# [sources.<name>]\n# path = \"raw/<name>\"\n")
     config.write_text(text, encoding="utf-8", newline="\n")

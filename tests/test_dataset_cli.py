@@ -1,0 +1,91 @@
+"""The dataset commands (synth, convert, inspect) and the sources DAG on synthetic data."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+
+
+def mp(*args: str, cwd=REPO, check: bool = True) -> subprocess.CompletedProcess:
+    out = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, cwd=cwd)
+    if check and out.returncode != 0:
+        raise AssertionError(f"motionpipe {' '.join(args)}: {out.returncode}\n{out.stdout}\n{out.stderr}")
+    return out
+
+
+@pytest.fixture(scope="module")
+def synth(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth")
+    mp("synth", "--out", str(root), "--sources", "humanact12", "uestc", "--clips", "8", "--seed", "3")
+    return root
+
+
+def test_synth_is_deterministic(synth, tmp_path):
+    mp("synth", "--out", str(tmp_path), "--sources", "humanact12", "uestc", "--clips", "8", "--seed", "3")
+    for rel in ("HumanAct12Poses/humanact12poses.pkl", "uestc/vibe_cache_refined.pkl", "uestc/info/names.txt"):
+        assert (synth / rel).read_bytes() == (tmp_path / rel).read_bytes(), rel
+    assert sorted(p.name for p in (synth / "humanact12").iterdir()) == \
+        sorted(p.name for p in (tmp_path / "humanact12").iterdir())
+
+
+def test_convert_writes_every_frame_and_the_metadata(synth, tmp_path):
+    raw = sorted((synth / "humanact12").glob("*.npy"))[0]
+    out = tmp_path / "clip.npz"
+    mp("convert", "--source", "humanact12", str(raw), "-o", str(out))
+    with np.load(out, allow_pickle=False) as z:
+        source = np.load(raw, allow_pickle=False)
+        assert z["joints"].dtype == np.float32 and z["joints"].shape == (1, *source.shape)
+        np.testing.assert_array_equal(z["joints"][0], source.astype(np.float32))
+        assert float(z["fps"]) == 20.0 and len(z["joint_names"]) == 24 and z["joint_names"][0] == "pelvis"
+        meta = json.loads(str(z["metadata"]))
+    assert meta["labels"][0]["space"] == "humanact12_coarse"
+    assert meta["provenance"]["path"] == raw.name
+
+
+def test_convert_pickle_entry_and_inspect(synth, tmp_path):
+    pkl = synth / "HumanAct12Poses" / "humanact12poses.pkl"
+    missing = mp("convert", "--source", "humanact12-pkl", str(pkl), "-o", str(tmp_path / "x.npz"), check=False)
+    assert missing.returncode == 2 and "pass --index N (0..7)" in missing.stderr
+    mp("convert", "--source", "humanact12-pkl", str(pkl), "--index", "3", "-o", str(tmp_path / "e.npz"))
+    info = json.loads(mp("inspect", str(tmp_path / "e.npz"), "--json").stdout)
+    assert info["frames"] > 0 and info["actors"] == 1 and info["rotations"]
+    text = mp("inspect", str(synth / "uestc"), "--source", "uestc", "--index", "0").stdout
+    assert "uestc" in text and "label uestc" in text
+
+
+def test_bad_input_is_one_clear_line(tmp_path):
+    bad = tmp_path / "P01G01R01F0000T0010A0201.npy"
+    bad.write_bytes(b"not a numpy file")
+    out = mp("convert", "--source", "humanact12", str(bad), "-o", str(tmp_path / "o.npz"), check=False)
+    assert out.returncode == 2 and str(bad) in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_sources_dag_quarantines_a_malformed_file_and_keeps_the_rest(synth, tmp_path):
+    import shutil
+
+    ws = tmp_path / "ws"
+    shutil.copytree(synth, ws / "raw")
+    (ws / "raw" / "ntu").mkdir()
+    bad = ws / "raw" / "humanact12" / "P12G03R04F9000T9010A0201.npy"
+    bad.write_bytes(b"\x93NUMPY garbage")
+    toml = ["[run]", 'dag = "sources"', "[executor]", 'kind = "serial"']
+    for name, path in (("ntu", "raw/ntu"), ("humanact12", "raw/humanact12"), ("humanact12_actor", "raw/HumanAct12Poses"),
+                       ("uestc", "raw/uestc"), ("uestc_names", "raw/uestc"), ("uestc_frames", "raw/uestc"),
+                       ("uestc_classes", "raw/uestc")):
+        toml += [f"[sources.{name}]", f'path = "{path}"']
+    (ws / "pipeline.toml").write_text("\n".join(toml) + "\n")
+    first = mp("-C", str(ws), "run", check=False)
+    assert first.returncode == 1 and "P12G03R04F9000T9010A0201" in first.stdout
+    rows = json.loads(mp("-C", str(ws), "quarantine", "list", "--json").stdout)
+    assert [(r["stage"], r["clip"]) for r in rows] == [("humanact12_clip", "P12G03R04F9000T9010A0201")]
+    assert bad.name in rows[0]["message"]
+    status = {s["stage"]: s for s in json.loads(mp("-C", str(ws), "status", "--json").stdout)["stages"]}
+    assert status["humanact12_clip"]["outputs"] == 8 and status["uestc_clips"]["outputs"] == 8
+    assert status["humanact12_actor_clips"]["outputs"] == 8
