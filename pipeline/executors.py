@@ -9,6 +9,7 @@ Anything with ``submit`` returning futures drops in (a Dask client's executor wi
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from typing import Any, Callable
 
@@ -37,5 +38,5 @@ def make_executor(kind: str, workers: int) -> Executor:
         from .worker import init_worker
 
         return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=init_worker)
+                                   initializer=init_worker, initargs=(os.getpid(),))
     raise ConfigError(f"unknown executor {kind!r} (choose serial or process)")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Mapping
@@ -62,10 +63,20 @@ def pin_thread_environment() -> None:
         os.environ[var] = "1"
 
 
-def init_worker() -> None:
-    """Process initialiser: one BLAS/OpenMP/torch thread per worker, set before numpy loads."""
+def _exit_with_parent(coordinator: int, poll: float = 0.5) -> None:
+    while True:
+        if os.getppid() != coordinator:  # the coordinator died (SIGKILL): nobody will collect our results
+            os._exit(0)
+        time.sleep(poll)
+
+
+def init_worker(coordinator: int | None = None) -> None:
+    """Process initialiser: one BLAS/OpenMP/torch thread per worker, set before numpy loads;
+    the worker exits on its own when the coordinator (pid ``coordinator``) is killed."""
     pin_thread_environment()
     limit_threads()
+    if coordinator is not None:
+        threading.Thread(target=_exit_with_parent, args=(coordinator,), daemon=True).start()
 
 
 def limit_threads() -> None:

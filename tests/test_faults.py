@@ -117,6 +117,22 @@ def test_concurrent_run_is_refused_naming_the_holder(toy):
     assert waited.returncode == 0
 
 
+def _children(pid: int) -> list[int]:
+    found = []
+    for task in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{task}/children") as f:
+            found += [int(c) for c in f.read().split()]
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
 KILL_POINTS = ["after_scan", "after_blob_write:7", "before_commit:3", "after_commit:5", "after_commit:20"]
 
 
@@ -145,8 +161,13 @@ def test_external_sigkill_of_a_process_executor_run(make_toy, delay):
     toy.set_params("[params.parse]\nsleep_s = 0.25")
     proc = toy.popen("run", "--executor", "process", "--workers", "2", "--batch-size", "1")
     time.sleep(delay)
+    children = _children(proc.pid)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
+    deadline = time.time() + 10  # orphaned workers notice and exit by themselves
+    while time.time() < deadline and any(os.path.exists(f"/proc/{c}") and _alive(c) for c in children):
+        time.sleep(0.1)
+    assert not [c for c in children if os.path.exists(f"/proc/{c}") and _alive(c)]
     toy.edit("pipeline.toml", "sleep_s = 0.25", "sleep_s = 0.0")
     toy.run("--wait")
     assert toy.cli("verify").returncode == 0
