@@ -18,7 +18,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 demo: $(STAMP)
-	test -f $(DEMO)/pipeline.toml || $(VENV)/bin/motionpipe init $(DEMO) --demo
+	test -f $(DEMO)/pipeline.toml || $(VENV)/bin/motionpipe init $(DEMO) --synthetic
 	$(VENV)/bin/motionpipe -C $(DEMO) run
 	$(VENV)/bin/motionpipe -C $(DEMO) status
 

@@ -22,10 +22,10 @@ dag = Dag(
 
 
 def example_workspace(root: Path, clips: int = 12, seed: int = 0) -> dict[str, str]:
-    """Synthetic raw datasets under ``root/raw`` (``motionpipe synth``), with the NTU quirks."""
+    """Synthetic raw datasets under ``root/raw`` (``motionpipe synth``; quirks are for ``synth --quirks``)."""
     from stages.synth.datasets import synthesize
 
-    synthesize(root / "raw", ["ntu", "humanact12", "uestc"], clips, seed, quirks=True)
+    synthesize(root / "raw", ["ntu", "humanact12", "uestc"], clips, seed)
     return {"ntu": "raw/ntu", "humanact12": "raw/humanact12", "humanact12_actor": "raw/HumanAct12Poses",
             "uestc": "raw/uestc", "uestc_names": "raw/uestc", "uestc_frames": "raw/uestc",
             "uestc_classes": "raw/uestc"}

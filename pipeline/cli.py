@@ -154,7 +154,6 @@ def cmd_explain(args: argparse.Namespace) -> int:
 
 def cmd_verify(args: argparse.Namespace) -> int:
     from .inspect import verify
-
     from .progress import make_reporter
 
     reporter = make_reporter(log_json=args.log_json, quiet=args.quiet)

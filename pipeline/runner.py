@@ -22,7 +22,14 @@ from .dag import Dag
 from .executors import make_executor
 from .keys import StaticKey
 from .manifest import ActionRecord, Manifest
-from .planner import Availability, Planner, StagePlan, UnitPlan, derived_roots, paused_gc
+from .planner import (
+    Availability,
+    Planner,
+    StagePlan,
+    UnitPlan,
+    derived_roots,
+    paused_gc,
+)
 from .progress import Reporter
 from .stage import Stage
 from .worker import Batch, Item, ItemResult, run_batch

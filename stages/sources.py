@@ -22,9 +22,9 @@ def release_id(rel_path: str) -> str:
 @stage(name="ntu_clip", version="1", inputs={"raw": Input("ntu")}, output=CLIP_SCHEMA)
 def ntu_clip(raw: SourceFile) -> dict:
     """One NTU RGB+D ``.skeleton`` file."""
-    from stages.readers.ntu import read_ntu
+    from stages.readers.ntu import read_ntu_bytes
 
-    return read_ntu(raw.path, rel=raw.rel, digest=raw.digest).validate().to_record()
+    return read_ntu_bytes(raw.read_bytes(), raw.path, rel=raw.rel).validate().to_record()
 
 
 @stage(name="humanact12_clip", version="1", inputs={"raw": Input("humanact12")}, output=CLIP_SCHEMA)
