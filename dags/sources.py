@@ -4,6 +4,7 @@ from pathlib import Path
 
 from pipeline import Dag, Source
 from stages import sources as s
+from stages.mapping import humanact12_mapped
 
 dag = Dag(
     "sources",
@@ -16,7 +17,7 @@ dag = Dag(
         Source("uestc_frames", pattern="info/num_frames_min.txt", clip_id=s.release_id),
         Source("uestc_classes", pattern="info/action_classes.txt", clip_id=s.release_id),
     ],
-    stages=[s.ntu_clip, s.humanact12_clip, s.humanact12_actor_clips, s.uestc_clips],
+    stages=[s.ntu_clip, s.humanact12_clip, s.humanact12_actor_clips, s.uestc_clips, humanact12_mapped],
     description="every raw source through its reader into canonical clip records",
 )
 

@@ -88,3 +88,37 @@ def test_sources_dag_quarantines_a_malformed_file_and_keeps_the_rest(synth, tmp_
     status = {s["stage"]: s for s in json.loads(mp("-C", str(ws), "status", "--json").stdout)["stages"]}
     assert status["humanact12_clip"]["outputs"] == 8 and status["uestc_clips"]["outputs"] == 8
     assert status["humanact12_actor_clips"]["outputs"] == 8
+
+
+def test_mapping_stage_keeps_the_tree_prefix_and_its_rotations():
+    from schemas.clip import ClipRecord
+    from stages.mapping import map_clip
+
+    rng = np.random.default_rng(0)
+    rec = ClipRecord("c", "humanact12", 20.0, "smpl24", rng.normal(size=(1, 5, 24, 3)).astype(np.float32),
+                     np.ones((1, 5), bool), rotations=np.broadcast_to(np.eye(3, dtype=np.float32), (1, 5, 24, 3, 3)).copy())
+    out = map_clip(rec, "t2m22").validate()
+    assert out.skeleton == "t2m22" and out.joints.shape == (1, 5, 22, 3) and out.rotations.shape == (1, 5, 22, 3, 3)
+    np.testing.assert_array_equal(out.joints, rec.joints[:, :, :22])
+    assert "smpl24 -> t2m22" in out.provenance["notes"][-1]
+    with pytest.raises(KeyError, match="no joint mapping smpl24->ntu25"):
+        map_clip(rec, "ntu25")
+
+
+def test_clip_record_validation_names_the_field():
+    from pipeline.errors import SchemaError
+    from schemas.clip import ClipRecord
+
+    good = dict(clip_id="c", source="s", fps=30.0, skeleton="ntu25",
+                joints=np.zeros((1, 4, 25, 3), np.float32), valid=np.ones((1, 4), bool))
+    ClipRecord(**good).validate()
+    with pytest.raises(SchemaError, match=r"clip\.valid: axis 1 \(T\) is 3 but T=4 elsewhere"):
+        ClipRecord(**{**good, "valid": np.ones((1, 3), bool)}).validate()
+    with pytest.raises(SchemaError, match=r"clip\.joints: expected dtype float32"):
+        ClipRecord(**{**good, "joints": np.zeros((1, 4, 25, 3))}).validate()
+    with pytest.raises(SchemaError, match=r"clip\.channels\.depth_xy"):
+        ClipRecord(**good, channels={"depth_xy": np.zeros((1, 4, 24, 2), np.float32)}).validate()
+    with pytest.raises(SchemaError, match=r"clip\.frame: unknown frame 'z-down'"):
+        ClipRecord(**{**good, "frame": "z-down"}).validate()
+    with pytest.raises(SchemaError, match=r"clip\.labels\[0\]"):
+        ClipRecord(**good, labels=[{"id": 1}]).validate()
