@@ -16,8 +16,10 @@ dag = Dag(
         Source("uestc_names", pattern="info/names.txt", clip_id=s.release_id),
         Source("uestc_frames", pattern="info/num_frames_min.txt", clip_id=s.release_id),
         Source("uestc_classes", pattern="info/action_classes.txt", clip_id=s.release_id),
+        Source("body_models", pattern="*", optional=True),
     ],
-    stages=[s.ntu_clip, s.humanact12_clip, s.humanact12_actor_clips, s.uestc_clips, humanact12_mapped],
+    stages=[s.ntu_clip, s.humanact12_clip, s.body_model, s.humanact12_actor_clips, s.uestc_clips,
+            humanact12_mapped],
     description="every raw source through its reader into canonical clip records",
 )
 

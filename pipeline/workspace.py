@@ -65,8 +65,8 @@ class Workspace:
             raise ConfigError(f"{self.config.path.name}: run.dag is not set and no --dag was given")
         self.import_paths()
         dag = load_dag(spec)
-        for src in dag.sources:
-            if src not in self.config.sources:
+        for src, source in dag.sources.items():
+            if src not in self.config.sources and not source.optional:
                 raise ConfigError(f"{self.config.path.name}: sources.{src}.path is missing "
                                   f"(DAG {dag.name!r} reads source {src!r})")
         return dag
@@ -99,8 +99,10 @@ class Workspace:
         return {st.name: static_key(st, params[st.name], env, env_d) for st in dag.stages}
 
     def scan(self, dag: Dag, manifest: Manifest) -> dict[str, ScanResult]:
+        """Every source of ``dag``; an optional source left out of the toml has no clips."""
         with paused_gc():
-            return {name: scan_source(src, self.config.sources[name], manifest.source_memo(name))
+            return {name: (scan_source(src, self.config.sources[name], manifest.source_memo(name))
+                           if name in self.config.sources else ScanResult({}, [], [], 0))
                     for name, src in sorted(dag.sources.items())}
 
     def source_availability(self, scans: dict[str, ScanResult]) -> dict[str, Availability]:

@@ -7,9 +7,14 @@ are expand stages: one input file, one output clip per entry, each under its own
 
 from __future__ import annotations
 
-from pipeline import Input, stage
+from dataclasses import dataclass
+from typing import Literal
+
+from pipeline import Input, Json, Schema, stage
 from pipeline.sources import SourceFile
 from schemas.clip import CLIP_SCHEMA
+
+BODY_MODEL = Schema(name="body_model_choice", version="1", body=Json())
 
 RELEASE = "release"  # the one clip id of single-file releases (their files join on it)
 
@@ -35,14 +40,68 @@ def humanact12_clip(raw: SourceFile) -> dict:
     return read_raw_file(raw.path, rel=raw.rel, digest=raw.digest).validate().to_record()
 
 
-@stage(name="humanact12_actor_clips", version="1", inputs={"pickle": Input("humanact12_actor")},
+@dataclass(frozen=True)
+class BodyModelParams:
+    model_type: Literal["smpl", "smplh", "smplx"] = "smpl"
+    gender: Literal["neutral", "male", "female"] = "neutral"
+    num_betas: int = 10
+
+
+@stage(name="body_model", version="1", inputs={"files": Input("body_models")}, params=BodyModelParams,
+       output=BODY_MODEL, granularity="global")
+def body_model(files, params: BodyModelParams) -> dict:
+    """The body-model file the user put in ``[sources.body_models]`` (checked by loading it), or
+    none. Its content digest is in this stage's key, so replacing the file reruns its consumers."""
+    from pathlib import Path
+
+    from stages.body_models import BodyModelConfig, load_body_model
+
+    if not files:
+        return {"path": None}
+    wanted = f"{params.model_type}_{params.gender}".lower()
+    chosen = [c for c in files if Path(files[c].rel).stem.lower() == wanted] or list(files)
+    if len(chosen) != 1:
+        raise ValueError(f"body_models: {len(chosen)} files and none named {wanted.upper()}.pkl/.npz: "
+                         f"{', '.join(files[c].rel for c in chosen)}")
+    f = files[chosen[0]]
+    load_body_model(BodyModelConfig(params.model_type, f.path, params.gender, params.num_betas))
+    return {"path": f.path, "rel": f.rel, "digest": f.digest, "model_type": params.model_type,
+            "gender": params.gender, "num_betas": params.num_betas}
+
+
+@stage(name="humanact12_actor_clips", version="2",
+       inputs={"pickle": Input("humanact12_actor"), "model": Input("body_model", broadcast=True)},
        output=CLIP_SCHEMA, expand=True)
-def humanact12_actor_clips(pickle: SourceFile) -> dict:
-    """ACTOR's ``humanact12poses.pkl``: one clip per entry (restricted unpickler)."""
+def humanact12_actor_clips(pickle: SourceFile, model: dict) -> dict:
+    """ACTOR's ``humanact12poses.pkl``: one clip per entry (restricted unpickler). With an SMPL
+    model configured, joints come from the model and the entry's ``poses``; else from ``joints3D``."""
     from stages.readers.humanact12 import HumanAct12Poses
 
     poses = HumanAct12Poses(pickle.path, rel=pickle.rel, digest=pickle.digest)
-    return {rec.clip_id: rec.validate().to_record() for rec in poses}
+    records = list(poses)
+    if model.get("path"):
+        records = [_joints_from_model(rec, model) for rec in records]
+    return {rec.clip_id: rec.validate().to_record() for rec in records}
+
+
+def _joints_from_model(record, model: dict):
+    """Replace a clip's joints by the SMPL model's joints for its axis-angle poses."""
+    import numpy as np
+
+    from stages.body_models import BodyModelConfig, joints_from_pose, load_body_model
+
+    if model["model_type"] != "smpl":
+        raise ValueError(f"HumanAct12 poses are SMPL (72 values): set [params.body_model] model_type = "
+                         f"\"smpl\", not {model['model_type']!r}")
+    loaded = load_body_model(BodyModelConfig("smpl", model["path"], model["gender"], model["num_betas"]))
+    axis_angle = record.channels["axis_angle"][0].reshape(record.frames, 72).astype(np.float64)
+    joints = joints_from_pose(loaded, axis_angle[:, :3], axis_angle[:, 3:])
+    record.joints = joints[None].astype(np.float32)
+    notes = record.provenance.get("notes") or []
+    notes = notes if isinstance(notes, list) else [notes]
+    record.provenance = {**record.provenance, "notes": notes + [
+        f"joints from the SMPL model {model['rel']} (sha256 {model['digest'][:16]}), not the file's joints3D"]}
+    return record
 
 
 @stage(name="uestc_clips", version="1",

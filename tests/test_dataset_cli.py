@@ -122,3 +122,56 @@ def test_clip_record_validation_names_the_field():
         ClipRecord(**{**good, "frame": "z-down"}).validate()
     with pytest.raises(SchemaError, match=r"clip\.labels\[0\]"):
         ClipRecord(**good, labels=[{"id": 1}]).validate()
+
+
+def test_body_model_from_the_toml_drives_the_actor_joints(synth, tmp_path):
+    """With [sources.body_models] set, ACTOR clips' joints come from that SMPL file through smplx;
+    without it, from the pickle's joints3D. Replacing the file reruns exactly the consumers."""
+    import shutil
+
+    from synthetic_body_model import write_synthetic_model
+
+    from stages.body_models import BodyModelConfig, joints_from_pose, load_body_model
+    from stages.readers.humanact12 import HumanAct12Poses
+
+    ws = tmp_path / "ws"
+    (ws / "raw").mkdir(parents=True)
+    shutil.copytree(synth / "HumanAct12Poses", ws / "raw" / "HumanAct12Poses")
+    for empty in ("ntu", "humanact12", "uestc/info"):
+        (ws / "raw" / empty).mkdir(parents=True)
+    toml = ["[run]", 'dag = "sources"', "[executor]", 'kind = "serial"']
+    paths = {"ntu": "raw/ntu", "humanact12": "raw/humanact12", "humanact12_actor": "raw/HumanAct12Poses",
+             "uestc": "raw/uestc", "uestc_names": "raw/uestc", "uestc_frames": "raw/uestc", "uestc_classes": "raw/uestc"}
+    for name, path in paths.items():
+        toml += [f"[sources.{name}]", f'path = "{path}"']
+    (ws / "pipeline.toml").write_text("\n".join(toml) + "\n")
+    mp("-C", str(ws), "run")
+
+    def actor_joints():
+        import sqlite3
+
+        from pipeline.cas import BlobStore
+        from pipeline.codec import decode
+
+        with sqlite3.connect(ws / ".motionpipe" / "manifest.sqlite") as db:
+            (digest,) = db.execute("SELECT digest FROM outputs WHERE stage='humanact12_actor_clips' "
+                                   "AND clip='humanact12poses_0001'").fetchone()
+        return decode(BlobStore(ws / ".motionpipe").get(digest))
+
+    pkl = ws / "raw" / "HumanAct12Poses" / "humanact12poses.pkl"
+    entry = HumanAct12Poses(pkl).read(1)
+    np.testing.assert_array_equal(actor_joints()["joints"], entry.joints)  # joints3D, no model
+
+    models = ws / "raw" / "models"
+    write_synthetic_model(models, "smpl", "neutral")
+    (ws / "pipeline.toml").write_text((ws / "pipeline.toml").read_text() + '[sources.body_models]\npath = "raw/models"\n')
+    mp("-C", str(ws), "run")
+    model_file = next(models.iterdir())
+    model = load_body_model(BodyModelConfig("smpl", model_file, "neutral", 10))
+    aa = entry.channels["axis_angle"][0].reshape(entry.frames, 72)
+    expected = joints_from_pose(model, aa[:, :3], aa[:, 3:]).astype(np.float32)
+    got = actor_joints()
+    np.testing.assert_allclose(got["joints"][0], expected, atol=1e-6)
+    assert "SMPL model" in got["meta"]["provenance"]["notes"][-1]
+    again = mp("-C", str(ws), "run")
+    assert "no-op" in again.stdout
