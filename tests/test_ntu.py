@@ -457,7 +457,10 @@ def test_splits():
 def test_classes():
     assert sorted(ntu.TWO_PERSON_ACTIONS) == list(range(50, 61)) + list(range(106, 121))
     assert is_two_person(58) and is_two_person(106) and not is_two_person(49) and not is_two_person(61)
-    assert class_name(58) == "handshaking" and class_name(1) == "A001" and class_name(120) == "A120"
+    assert class_name(58) == "handshaking" and class_name(1) == "drink water"
+    assert class_name(120) == "finger-guessing game (playing rock-paper-scissors)"
+    assert len(ntu.CLASS_NAMES) == 120 and sorted(ntu.CLASS_NAMES) == list(range(1, 121))
+    assert class_name(121) == "A121"  # outside the official list
 
 
 def test_missing_lists(tmp_path):
