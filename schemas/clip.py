@@ -8,7 +8,9 @@ Arrays (P actors, T frames, J joints):
 
 * ``joints``    (P, T, J, 3) float32, metres, in the frame named by ``frame``
 * ``valid``     (P, T) bool: the actor is present and its joints are finite in that frame
-* ``rotations`` (P, T, J, 3, 3) float32, optional: local joint rotations as matrices
+* ``rotations`` (P, T, J, 3, 3) float32, optional: local joint rotations as matrices, on the
+  clip's skeleton or, when ``rotation_skeleton`` is set, on that one (UESTC ships SPIN-49 joints
+  and SMPL-24 rotations)
 * ``root``      (P, T, 3) float32, optional: root translation in metres
 * ``channels``  extra per-joint source channels, each (P, T, J, k), e.g. NTU ``depth_xy``
 
@@ -63,6 +65,7 @@ class ClipRecord:
     rotations: np.ndarray | None = None
     root: np.ndarray | None = None
     channels: dict[str, np.ndarray] = field(default_factory=dict)
+    rotation_skeleton: str | None = None  # None: the rotations are on ``skeleton``
 
     @property
     def actors(self) -> int:
@@ -79,6 +82,15 @@ class ClipRecord:
             raise SchemaError(f"clip.frame: unknown frame {self.frame!r} (known: {', '.join(FRAMES)})")
         if not (isinstance(self.fps, (int, float)) and self.fps > 0):
             raise SchemaError(f"clip.fps: must be a positive number, got {self.fps!r}")
+        if self.rotations is not None:
+            want = self.joints.shape[2]
+            if self.rotation_skeleton is not None:
+                from schemas.skeletons import get_skeleton
+
+                want = get_skeleton(self.rotation_skeleton).num_joints
+            if self.rotations.shape[:3] != (*self.joints.shape[:2], want):
+                raise SchemaError(f"clip.rotations: expected (P, T, {want}, 3, 3) for skeleton "
+                                  f"{self.rotation_skeleton or self.skeleton}, got {self.rotations.shape}")
         for name, arr in self.channels.items():
             if arr.ndim != 4 or arr.shape[:3] != self.joints.shape[:3]:
                 raise SchemaError(f"clip.channels.{name}: expected (P, T, J, k) with P, T, J = "
@@ -96,7 +108,8 @@ class ClipRecord:
         return {"clip_id": self.clip_id, "source": self.source, "fps": float(self.fps), "skeleton": self.skeleton,
                 "frame": {"tag": self.frame, "to_canonical": FRAMES.get(self.frame, IDENTITY)},
                 "source_meta": self.source_meta, "labels": self.labels, "captions": self.captions,
-                "provenance": self.provenance, "schema": [SCHEMA_NAME, SCHEMA_VERSION]}
+                "provenance": self.provenance, "rotation_skeleton": self.rotation_skeleton,
+                "schema": [SCHEMA_NAME, SCHEMA_VERSION]}
 
     def to_record(self) -> dict[str, Any]:
         record: dict[str, Any] = {"joints": self.joints, "valid": self.valid, "meta": self.metadata()}
@@ -116,7 +129,7 @@ class ClipRecord:
                    joints=record["joints"], valid=record["valid"], frame=meta["frame"]["tag"],
                    source_meta=meta["source_meta"], labels=meta["labels"], captions=meta["captions"],
                    provenance=meta["provenance"], rotations=record.get("rotations"), root=record.get("root"),
-                   channels=channels)
+                   channels=channels, rotation_skeleton=meta.get("rotation_skeleton"))
 
 
 class _ClipSchema(Schema):
@@ -135,7 +148,7 @@ class _ClipSchema(Schema):
 CLIP_SCHEMA = _ClipSchema(
     name=SCHEMA_NAME, version=SCHEMA_VERSION,
     fields={"joints": Array("float32", ("P", "T", "J", 3)), "valid": Array("bool", ("P", "T")),
-            "rotations": Array("float32", ("P", "T", "J", 3, 3)), "root": Array("float32", ("P", "T", 3)),
+            "rotations": Array("float32", ("P", "T", None, 3, 3)), "root": Array("float32", ("P", "T", 3)),
             "meta": Json()},
     optional=frozenset({"rotations", "root"}))
 

@@ -13,8 +13,9 @@ from schemas.skeletons import get_mapping, get_skeleton
 
 
 def map_clip(record: ClipRecord, target: str) -> ClipRecord:
-    """Select/reorder joints (and per-joint channels). Local rotations are kept only when the
-    target tree is the source tree restricted to the kept joints (e.g. SMPL-24 -> t2m-22)."""
+    """Select/reorder joints (and per-joint channels). Local rotations on the clip's own skeleton
+    are kept only when the target tree is the source tree restricted to the kept joints (e.g.
+    SMPL-24 -> t2m-22); rotations on a separate ``rotation_skeleton`` are kept as they are."""
     mapping = get_mapping(record.skeleton, target)
     source, dest = get_skeleton(record.skeleton), get_skeleton(target)
     idx = list(mapping.indices)
@@ -22,14 +23,18 @@ def map_clip(record: ClipRecord, target: str) -> ClipRecord:
                  and tuple(dest.parents) == tuple(source.parents[: len(idx)]))
     notes = list(record.provenance.get("notes", [])) if isinstance(record.provenance.get("notes"), list) \
         else ([record.provenance["notes"]] if record.provenance.get("notes") else [])
-    notes.append(f"joints mapped {record.skeleton} -> {target}" + ("" if same_tree or record.rotations is None
+    separate = record.rotation_skeleton is not None
+    keep = same_tree or separate
+    notes.append(f"joints mapped {record.skeleton} -> {target}" + ("" if keep or record.rotations is None
                                                                      else "; rotations dropped (different tree)"))
     return ClipRecord(
         clip_id=record.clip_id, source=record.source, fps=record.fps, skeleton=target,
         joints=np.ascontiguousarray(record.joints[:, :, idx]), valid=record.valid, frame=record.frame,
         source_meta=record.source_meta, labels=record.labels, captions=record.captions,
         provenance={**record.provenance, "notes": notes},
-        rotations=np.ascontiguousarray(record.rotations[:, :, idx]) if same_tree and record.rotations is not None else None,
+        rotations=(record.rotations if separate else np.ascontiguousarray(record.rotations[:, :, idx]))
+        if keep and record.rotations is not None else None,
+        rotation_skeleton=record.rotation_skeleton,
         root=record.root, channels={k: np.ascontiguousarray(v[:, :, idx]) for k, v in record.channels.items()})
 
 

@@ -56,6 +56,8 @@ def test_convert_pickle_entry_and_inspect(synth, tmp_path):
     assert info["frames"] > 0 and info["actors"] == 1 and info["rotations"]
     text = mp("inspect", str(synth / "uestc"), "--source", "uestc", "--index", "0").stdout
     assert "uestc" in text and "label uestc" in text
+    uestc = json.loads(mp("inspect", str(synth / "uestc"), "--source", "uestc", "--index", "0", "--json").stdout)
+    assert uestc["rotations"] and uestc["joints"] == 18  # SMPL-24 rotations beside the 18 joints
 
 
 def test_bad_input_is_one_clear_line(tmp_path):

@@ -334,7 +334,8 @@ class UESTCReader:
                          "frontal_rotation_deg": 0 if meta["side"] == 1 else -45 * meta["view"]},
             labels=[{"space": LABEL_SPACE, "id": class_id, "name": self.class_names[class_id]}],
             provenance={"path": PICKLE, "digest": self.digest, "frame_range": frame_range, "entry": index,
-                        "notes": notes})
+                        "notes": notes},
+            rotations=self.smpl_rotations(index)[None], rotation_skeleton="smpl24")
         return record.validate()
 
     __getitem__ = read
