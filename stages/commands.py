@@ -1,11 +1,10 @@
-"""Dataset commands of the ``motionpipe`` CLI: ``convert`` and ``inspect`` (entry point
+"""Dataset commands of the ``motionpipe`` CLI: ``synth``, ``convert`` and ``inspect`` (entry point
 ``motionpipe.commands``). Heavy imports happen inside the commands, never at registration."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any, Callable
 
@@ -197,6 +196,3 @@ def register(sub: Any) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_inspect)
 
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit("use: motionpipe convert|inspect ...")
