@@ -177,3 +177,22 @@ def test_body_model_from_the_toml_drives_the_actor_joints(synth, tmp_path):
     assert "SMPL model" in got["meta"]["provenance"]["notes"][-1]
     again = mp("-C", str(ws), "run")
     assert "no-op" in again.stdout
+
+
+def test_synthetic_ntu_is_deterministic_and_reads_back(tmp_path):
+    for name in ("a", "b"):
+        out = mp("synth", "--out", str(tmp_path / name), "--sources", "ntu", "--clips", "8", "--seed", "5", "--quirks")
+    truncated = out.stdout.split("truncated=")[1].strip()
+    files = sorted(p.name for p in (tmp_path / "a" / "ntu").iterdir())
+    assert len(files) == 8
+    for f in files:
+        assert (tmp_path / "a" / "ntu" / f).read_bytes() == (tmp_path / "b" / "ntu" / f).read_bytes(), f
+    from stages.readers.ntu import NtuFormatError, read_ntu
+
+    two_person = [f for f in files if f.endswith("A058.skeleton")]
+    assert two_person and read_ntu(tmp_path / "a" / "ntu" / two_person[0]).actors == 2
+    with pytest.raises(NtuFormatError, match="truncated"):
+        read_ntu(tmp_path / "a" / "ntu" / truncated)
+    for f in files:
+        if f != truncated:
+            assert read_ntu(tmp_path / "a" / "ntu" / f).frames >= 60
