@@ -158,14 +158,7 @@ def write_npz(record: ClipRecord, path: str, joint_names: list[str]) -> None:
     ``rotations``/``root``/channels, and ``metadata`` (the JSON text). No pickle needed to read."""
     import json
 
-    arrays: dict[str, np.ndarray] = {"joints": record.joints, "valid": record.valid,
-                                     "fps": np.asarray(record.fps, dtype=np.float64),
-                                     "joint_names": np.asarray(joint_names, dtype=np.str_),
-                                     "metadata": np.asarray(json.dumps(record.metadata(), sort_keys=True))}
-    if record.rotations is not None:
-        arrays["rotations"] = record.rotations
-    if record.root is not None:
-        arrays["root"] = record.root
-    for name, arr in sorted(record.channels.items()):
-        arrays[f"channel_{name}"] = arr
+    arrays = {k: v for k, v in record.to_record().items() if k != "meta"}
+    arrays.update(fps=np.asarray(record.fps, dtype=np.float64), joint_names=np.asarray(joint_names, dtype=np.str_),
+                  metadata=np.asarray(json.dumps(record.metadata(), sort_keys=True)))
     np.savez(path, **arrays)
