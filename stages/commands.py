@@ -49,9 +49,16 @@ def _read_uestc(path: Path, index: int | None) -> Any:
     return reader.read(_needs_index(path, index, len(reader)))
 
 
+def _read_h36m_expmap(path: Path, index: int | None, fk: str = "correct") -> Any:
+    from stages.readers.h36m import read_h36m_expmap
+
+    return read_h36m_expmap(path, fk=fk)
+
+
 # source name -> read(path, index) -> ClipRecord
-READERS: dict[str, Callable[[Path, int | None], Any]] = {
+READERS: dict[str, Callable[..., Any]] = {
     "ntu": _read_ntu, "humanact12": _read_humanact12, "humanact12-pkl": _read_humanact12_pkl, "uestc": _read_uestc,
+    "h36m-expmap": _read_h36m_expmap,
 }
 
 
@@ -65,10 +72,12 @@ def guess_source(path: Path) -> str:
         return "uestc"
     if path.suffix == ".npy":
         return "humanact12"
+    if path.suffix == ".txt" and path.parent.name.startswith("S"):
+        return "h36m-expmap"
     raise InputError(f"{path}: cannot tell the source from the name; pass --source {{{','.join(READERS)}}}")
 
 
-def read_clip(path: Path, source: str | None, index: int | None) -> Any:
+def read_clip(path: Path, source: str | None, index: int | None, fk: str | None = None) -> Any:
     from stages.readers.errors import ReaderError
     from stages.readers.uestc import DroppedClipError
 
@@ -76,7 +85,10 @@ def read_clip(path: Path, source: str | None, index: int | None) -> Any:
         raise InputError(f"{path}: no such file or folder")
     source = source or guess_source(path)
     try:
-        record = READERS[source](path, index)
+        extra = {"fk": fk} if fk is not None else {}
+        if extra and source != "h36m-expmap":
+            raise InputError(f"--fk applies to --source h36m-expmap only, not {source}")
+        record = READERS[source](path, index, **extra)
     except (ReaderError, DroppedClipError) as exc:
         raise InputError(str(exc)) from None
     return record.validate()
@@ -86,7 +98,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
     from schemas.clip import write_npz
     from schemas.skeletons import get_skeleton
 
-    record = read_clip(Path(args.path), args.source, args.index)
+    record = read_clip(Path(args.path), args.source, args.index, args.fk)
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_npz(record, str(out), list(get_skeleton(record.skeleton).names))
@@ -187,6 +199,8 @@ def register(sub: Any) -> None:
     p.add_argument("path", help="the raw file (or, for uestc, the dataset folder)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.npz")
     p.add_argument("--index", type=int, help="entry of a multi-clip pickle (humanact12-pkl, uestc)")
+    p.add_argument("--fk", choices=["correct", "martinez"],
+                   help="h36m-expmap: correct forward kinematics (default) or the Martinez reference's, quirks included")
     p.set_defaults(func=cmd_convert)
 
     p = sub.add_parser("inspect", help="summarise a raw file or a converted .npz")
