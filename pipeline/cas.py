@@ -11,7 +11,6 @@ import itertools
 import os
 import secrets
 from pathlib import Path
-from typing import Iterator
 
 from .digest import file_sha256
 
@@ -77,14 +76,9 @@ class BlobStore:
         except FileNotFoundError:
             raise FileNotFoundError(f"blob {digest} is missing from {self.cas}") from None
 
-    def digests(self) -> Iterator[str]:
-        """Every stored digest (one directory listing per prefix folder)."""
-        if not self.cas.is_dir():
-            return
-        for prefix in sorted(os.listdir(self._cas)):
-            folder = os.path.join(self._cas, prefix)
-            if os.path.isdir(folder):
-                yield from os.listdir(folder)
+    def digests(self) -> list[str]:
+        """Every stored digest, sorted."""
+        return sorted(self.digest_set())
 
     def digest_set(self) -> set[str]:
         """Every stored digest as a set, built at C speed (one listdir per prefix folder)."""

@@ -128,7 +128,7 @@ def verify(ws: Workspace, repair: bool = False, reporter: Reporter | None = None
             users.setdefault(digest, []).append(f"{stage}:{clip}")
     finally:
         m.close()
-    stored = sorted(blobs.digests())
+    stored = blobs.digests()
     stored_set = set(stored)
     reporter = reporter or Reporter()
     reporter.stage_start("verify", len(stored), 0)

@@ -67,6 +67,12 @@ def quote(text: str) -> str:
 
 def unit_key(static_digest: str, unit: str, port_digests: dict[str, str | None]) -> str:
     """The action key of one unit; equal to ``digest_json`` of the documented dict, built fast."""
-    inputs = ",".join(f"{quote(p)}:{json.dumps(port_digests[p])}" for p in sorted(port_digests))
-    text = f'{{"inputs":{{{inputs}}},"static":"{static_digest}","unit":{quote(unit)}}}'
+    parts = [f"{quote(p)}:{json.dumps(port_digests[p])}" for p in sorted(port_digests)]
+    return key_from_parts(static_digest, quote(unit), parts)
+
+
+def key_from_parts(static_digest: str, quoted_unit: str, port_parts: list[str]) -> str:
+    """The key text from its pieces: ``port_parts`` are ``"<port>":"<digest>"`` in sorted port
+    order, ``quoted_unit`` is ``quote(unit)``. The planner's no-op path calls this directly."""
+    text = f'{{"inputs":{{{",".join(port_parts)}}},"static":"{static_digest}","unit":{quoted_unit}}}'
     return hashlib.sha256(text.encode("utf-8")).hexdigest()

@@ -218,10 +218,6 @@ class Manifest:
         """unit -> key of the stage's heads with status ok."""
         return self._pairs("heads", "unit", "key", "stage=? AND status='ok'", (stage,))
 
-    def heads(self, stage: str) -> dict[str, Head]:
-        rows = self.db.execute("SELECT unit, key, status FROM heads WHERE stage=?", (stage,))
-        return {u: Head(k, s) for u, k, s in rows}  # NamedTuple: cheap for millions of rows
-
     def outputs(self, stage: str) -> dict[str, str]:
         """clip -> digest of the stage's current outputs."""
         return self._pairs("outputs", "clip", "digest", "stage=?", (stage,))

@@ -20,7 +20,7 @@ from .cas import BlobStore
 from .codedigest import changed_files
 from .digest import merkle_root
 from .errors import DagError
-from .keys import StaticKey, quote, unit_key
+from .keys import StaticKey, key_from_parts, quote, unit_key
 from .manifest import SEPARATOR, Head, Manifest
 from .sources import SourceFile
 from .stage import GLOBAL_UNIT, Stage
@@ -171,8 +171,7 @@ class Planner:
                 tables.append((quote(port), up.digest_map()))
         slow = list(prim.unavailable)
         blocked = set().union(*(avail[i.ref].unavailable for i in stage.inputs.values() if not i.broadcast))
-        quoted, blobs, sha = self._quoted, self.blobs, hashlib.sha256
-        tail = f'}},"static":"{static.digest}","unit":'
+        quoted, blobs = self._quoted, self.blobs
         fresh_units, fresh_outputs = stage_plan.fresh_units, stage_plan.fresh_outputs
         selected = self._selected if self.clip_glob is not None else None
         for clip in primary_clips:
@@ -192,7 +191,7 @@ class Planner:
                 q = quoted.get(clip)
                 if q is None:
                     q = quoted[clip] = quote(clip)
-                key = sha(f'{{"inputs":{{{",".join(parts)}{tail}{q}}}'.encode()).hexdigest()
+                key = key_from_parts(static.digest, q, parts)
                 if key == head_key:
                     out = outputs.get(clip)
                     if stage.expand:
