@@ -6,7 +6,7 @@ DAG wiring in ``dags/``.
 
 from .dag import Dag, Source
 from .schema import Array, Json, Schema
-from .stage import Input, Stage, stage
+from .stage import Input, Notice, Stage, notice, stage
 
-__all__ = ["Array", "Dag", "Input", "Json", "Schema", "Source", "Stage", "stage"]
+__all__ = ["Array", "Dag", "Input", "Json", "Notice", "Schema", "Source", "Stage", "notice", "stage"]
 __version__ = "0.1.0"

@@ -31,7 +31,7 @@ class Source:
     """Raw files under ``[sources.<name>] path``: one clip per file matching ``pattern``.
 
     ``pattern`` is an fnmatch pattern on the path relative to the source root ("*" crosses
-    folders). ``clip_id`` maps that relative path to the clip id. An ``optional`` source may be
+    folders; ``{a,b}`` alternatives, e.g. ``"{train,val}.json"``). ``clip_id`` maps that relative path to the clip id. An ``optional`` source may be
     left out of ``pipeline.toml``: it then has no clips (e.g. body-model files a user may bring).
     """
 

@@ -1,7 +1,7 @@
 """Typed stage parameters bound from ``pipeline.toml [params.<stage>]``.
 
 A stage's params are a dataclass; each field's annotation is checked (bool, int, float, str,
-``list[T]``, ``tuple[T, ...]``, ``Literal[...]``, ``Optional[T]``). Unknown keys and wrong types
+``list[T]``, ``tuple[T, ...]``, ``dict[str, T]`` (a TOML table), ``Literal[...]``, ``Optional[T]``). Unknown keys and wrong types
 are ``ConfigError``s naming ``params.<stage>.<key>`` and the file.
 """
 
@@ -48,6 +48,16 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         item = args[0] if args else Any
         items = [_coerce(v, item, f"{where}[{i}]") for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} must be a table, got {type(value).__name__} {value!r}")
+        item = args[1] if len(args) == 2 else Any
+        out = {}
+        for k in sorted(value):
+            if not isinstance(k, str):
+                raise ConfigError(f"{where}: keys must be strings, got {k!r}")
+            out[k] = _coerce(value[k], item, f"{where}.{k}")
+        return out
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{where} must be true or false, got {value!r}")

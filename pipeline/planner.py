@@ -79,12 +79,29 @@ def derived_roots(stage: Stage, upstream: dict[str, Availability], children: dic
     """
     if stage.granularity != "clip":
         return {}
-    prim = upstream[stage.inputs[stage.primary_port()].ref]
+    prim = primary_availability(stage, upstream)
     if not stage.expand:
         return prim.roots
     roots = dict(prim.roots)
     roots.update((child, prim.root(unit)) for child, unit in children.items())
     return roots
+
+
+def primary_availability(stage: Stage, avail: dict[str, Availability]) -> Availability:
+    """What defines a clip stage's units: its primary port's upstream, or for a stage whose
+    ports are all optional (``Stage.union_ports``) the union of its ports' clips."""
+    ports = stage.union_ports()
+    if not ports:
+        return avail[stage.inputs[stage.primary_port()].ref]
+    merged = Availability()
+    for port in ports:
+        up = avail[stage.inputs[port].ref]
+        merged.digests.update((clip, "") for clip in (up.files if up.is_source else up.digests))
+        merged.unavailable.update(up.unavailable)
+        merged.roots.update(up.roots)
+        merged.incomplete = merged.incomplete or up.incomplete
+    merged.digests = dict(sorted(merged.digests.items()))
+    return merged
 
 
 @dataclass
@@ -156,7 +173,7 @@ class Planner:
         per unit. Everything unusual (missing or blocked inputs, optional ports, a changed key,
         a missing blob) is left to the detailed pass.
         """
-        prim = avail[stage.inputs[stage.primary_port()].ref]
+        prim = primary_availability(stage, avail)
         primary_clips = prim.files if prim.is_source else prim.digests
         tables: list[tuple[str, Any]] = []
         for port in sorted(stage.inputs):
@@ -213,7 +230,7 @@ class Planner:
         """Detailed units (inputs, lineage, digests) of the given clips of a clip stage."""
         primary = stage.primary_port()
         assert primary is not None
-        prim = avail[stage.inputs[primary].ref]
+        prim = primary_availability(stage, avail)
         units: list[UnitPlan] = []
         digests: dict[str, dict[str, str | None]] = {}
         broadcast: dict[str, tuple[str | None, str]] = {}
@@ -304,7 +321,7 @@ class Planner:
         every port's digests), with the sorted clip ids; None when some input is missing,
         blocked or pending. Equal to the fingerprint recorded after a clean run of the stage,
         it proves every unit fresh without computing a single key."""
-        prim = avail[stage.inputs[stage.primary_port()].ref]
+        prim = primary_availability(stage, avail)
         if prim.unavailable or prim.incomplete:
             return None
         clips = sorted(prim.files if prim.is_source else prim.digests)
@@ -395,7 +412,7 @@ class Planner:
             self._classify(stage, static, u, head, digests[u.unit], known)
         present = {u.unit for u in units}
         present.update(plan.fresh_units)
-        prim_roots = avail[stage.inputs[stage.primary_port() or next(iter(stage.inputs))].ref].roots
+        prim_roots = primary_availability(stage, avail).roots
         plan.removed = sorted(unit for unit in set(head_keys) | set(heads)
                               if unit not in present and self._selected(unit, prim_roots.get(unit)))
         plan.units = units

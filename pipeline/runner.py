@@ -306,6 +306,8 @@ class Runner:
             claimed: dict[str, str] = {}  # children produced earlier in this batch
             for res in results:
                 u = by_unit[res.unit]
+                for text in res.notices:
+                    self.reporter.message(f"notice: {st.name} {res.unit}: {text}")
                 clash = None
                 if st.expand and res.ok:
                     children = [c for c, *_ in res.outputs]

@@ -40,8 +40,25 @@ class ScanResult:
     hashed: int
 
 
+def expand_braces(pattern: str) -> list[str]:
+    """``"{train,val}.json"`` -> ``["train.json", "val.json"]`` (several groups multiply; no nesting)."""
+    start = pattern.find("{")
+    if start < 0:
+        return [pattern]
+    end = pattern.find("}", start)
+    if end < 0 or "{" in pattern[start + 1:end]:
+        raise SourceError(f"source pattern {pattern!r}: unbalanced or nested braces")
+    head, tail = pattern[:start], pattern[end + 1:]
+    return [head + option + rest for option in pattern[start + 1:end].split(",") for rest in expand_braces(tail)]
+
+
+def pattern_matcher(pattern: str):
+    """The ``match`` function of a source pattern: fnmatch ("*" crosses folders) with ``{a,b}``."""
+    return re.compile("|".join(f"(?:{fnmatch.translate(p)})" for p in expand_braces(pattern))).match
+
+
 def _walk(root: str, pattern: str) -> list[tuple[str, os.stat_result]]:
-    match = re.compile(fnmatch.translate(pattern)).match
+    match = pattern_matcher(pattern)
     found: list[tuple[str, os.stat_result]] = []
     stack = [""]
     while stack:

@@ -7,7 +7,8 @@
 
 Granularity:
 
-* ``clip``   (default): called once per clip; inputs of several ports are joined by clip id.
+* ``clip``   (default): called once per clip; inputs of several ports are joined by clip id
+  (the first port's clips define the units; when every port is optional, the union does).
   With ``expand=True`` it returns ``{child_clip_id: value}`` (1 -> N, e.g. a clip and its mirror).
 * ``global``: called once with every clip of each port, as a sorted lazy mapping (N -> 1).
 * ``group``:  ``group_by(sorted_clip_ids, params)`` returns ``{group_id: [clip ids]}`` and the
@@ -31,6 +32,17 @@ from .errors import DagError
 from .schema import Schema
 
 GRANULARITIES = ("clip", "global", "group")
+
+
+class Notice(UserWarning):
+    """Something a stage tells the user without failing (e.g. a file it skips on purpose)."""
+
+
+def notice(message: str) -> None:
+    """Report ``message`` from inside a stage: the run prints it as ``notice: <stage> <unit>: ...``."""
+    import warnings
+
+    warnings.warn(message, Notice, stacklevel=2)
 GLOBAL_UNIT = "*"  # the unit id of a global stage's single action
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
@@ -83,6 +95,14 @@ class Stage:
             if not inp.broadcast:
                 return port
         return None
+
+    def union_ports(self) -> list[str]:
+        """The ports whose clips together define the units when every non-broadcast port of a
+        clip stage is optional (a union: e.g. one set from two sources); else empty."""
+        ports = [p for p, i in self.inputs.items() if not i.broadcast]
+        if self.granularity == "clip" and len(ports) > 1 and all(self.inputs[p].optional for p in ports):
+            return ports
+        return []
 
 
 def stage(*, name: str, version: str, inputs: Mapping[str, Input | str], output: Schema,

@@ -19,7 +19,7 @@ from . import faults
 from .cas import BlobStore
 from .codec import decode, encode
 from .sources import SourceFile
-from .stage import GLOBAL_UNIT, Stage, load_stage
+from .stage import GLOBAL_UNIT, Notice, Stage, load_stage
 
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS",
                     "VECLIB_MAXIMUM_THREADS", "BLIS_NUM_THREADS")
@@ -55,6 +55,7 @@ class ItemResult:
     error_type: str = ""
     message: str = ""
     traceback: str = ""
+    notices: list[str] = field(default_factory=list)  # pipeline.notice() messages of the call
 
 
 def pin_thread_environment() -> None:
@@ -132,6 +133,22 @@ def _outputs(stage: Stage, unit: str, value: Any) -> list[tuple[str, Any]]:
     return sorted(value.items())
 
 
+def _call_collecting_notices(stage: Stage, kwargs: dict[str, Any]) -> tuple[Any, list[str]]:
+    """Call the stage; ``Notice`` warnings are collected, other warnings pass through."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", Notice)
+        value = stage.func(**kwargs)
+    notices = []
+    for w in caught:
+        if issubclass(w.category, Notice):
+            notices.append(str(w.message))
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    return value, notices
+
+
 def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemResult:
     start = time.perf_counter()
     try:
@@ -142,7 +159,7 @@ def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemRes
             kwargs["clip_id"] = item.unit
         if "group_id" in stage.wants:
             kwargs["group_id"] = item.unit
-        value = stage.func(**kwargs)
+        value, notices = _call_collecting_notices(stage, kwargs)
         produced = []
         for clip, out in _outputs(stage, item.unit, value):
             stage.output.validate(out)
@@ -150,7 +167,8 @@ def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemRes
             digest = store.put(data)
             faults.checkpoint("after_blob_write")
             produced.append((clip, digest, len(data), codec))
-        return ItemResult(item.unit, item.key, True, time.perf_counter() - start, outputs=produced)
+        return ItemResult(item.unit, item.key, True, time.perf_counter() - start, outputs=produced,
+                          notices=notices)
     except Exception as exc:  # a failing clip is quarantined, the run goes on
         return ItemResult(item.unit, item.key, False, time.perf_counter() - start,
                           error_type=type(exc).__name__, message=str(exc) or type(exc).__name__,

@@ -1170,3 +1170,36 @@ def test_dag_upstream_unknown_stage_is_config_error():
     dag = Dag("d", sources=[RAW], stages=[_st("a", {"x": "raw"})])
     with pytest.raises(ConfigError, match=r"dag 'd' has no stage 'zz'"):
         dag.upstream(["zz"])
+
+
+@dataclasses.dataclass(frozen=True)
+class TableParams:
+    folders: dict[str, str] = dataclasses.field(default_factory=dict)
+
+
+def test_bind_params_table_is_a_dict_sorted_by_key():
+    p = bind_params(TableParams, {"folders": {"b": "B", "a": "A"}}, "params.x")
+    assert p.folders == {"a": "A", "b": "B"} and list(p.folders) == ["a", "b"]
+    assert params_to_json(p) == {"folders": {"a": "A", "b": "B"}}
+
+
+@pytest.mark.parametrize("value, expected", [
+    ([1], r"params\.x\.folders must be a table, got list"),
+    ({"a": 1}, r"params\.x\.folders\.a must be a string, got int"),
+])
+def test_bind_params_table_errors_name_the_key(value, expected):
+    with pytest.raises(ConfigError, match=expected):
+        bind_params(TableParams, {"folders": value}, "params.x")
+
+
+def test_source_pattern_braces_and_folder_crossing_star():
+    from pipeline.errors import SourceError
+    from pipeline.sources import expand_braces, pattern_matcher
+
+    assert expand_braces("{a,b}/x{1,2}.txt") == ["a/x1.txt", "a/x2.txt", "b/x1.txt", "b/x2.txt"]
+    match = pattern_matcher("{train,val,train_val}.txt")
+    assert match("train.txt") and match("train_val.txt") and not match("texts/train.txt")
+    assert not match("test.txt")
+    assert pattern_matcher("*.txt")("texts/000000.txt")  # "*" crosses folders
+    with pytest.raises(SourceError, match="unbalanced"):
+        expand_braces("{a,b.txt")
