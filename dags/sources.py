@@ -1,10 +1,21 @@
-"""Raw sources -> canonical clip records: NTU RGB+D, HumanAct12 (raw and ACTOR), UESTC (ACTOR)."""
+"""Raw sources -> canonical clip records: NTU RGB+D, HumanAct12 (raw and ACTOR), UESTC (ACTOR),
+AMASS + BABEL, Human3.6M (exp maps, D3_Positions, VideoPose3D) and HumanML3D's joint set
+(index.csv, texts, splits over AMASS + HumanAct12). Every source but NTU, HumanAct12 and UESTC is
+optional: leave its ``[sources.<name>]`` out and its stages have no clips."""
 
 from pathlib import Path
 
 from pipeline import Dag, Source
+from stages import amass_babel as ab
+from stages import humanml3d_joints as hml
 from stages import sources as s
-from stages.mapping import humanact12_mapped
+from stages.mapping import h36m17, h36m_ltd22, humanact12_mapped
+
+
+def text_id(rel: str) -> str:
+    """``texts/000000.txt`` -> ``000000``."""
+    return rel.rsplit("/", 1)[-1].rsplit(".", 1)[0]
+
 
 dag = Dag(
     "sources",
@@ -17,18 +28,35 @@ dag = Dag(
         Source("uestc_frames", pattern="info/num_frames_min.txt", clip_id=s.release_id),
         Source("uestc_classes", pattern="info/action_classes.txt", clip_id=s.release_id),
         Source("body_models", pattern="*", optional=True),
+        Source("amass", pattern="*.npz", optional=True),
+        Source("babel", pattern="{train,val,test,extra_train,extra_val}.json", optional=True),
+        Source("babel_labels", pattern="action_label_2_idx.json", clip_id=s.release_id, optional=True),
+        Source("h36m_expmap", pattern="S*/*_*.txt", clip_id=s.h36m_expmap_clip_id, optional=True),
+        Source("h36m_d3", pattern="S*/MyPoseFeatures/D3_Positions/{*.cdf,*.cdf.mat}", clip_id=s.h36m_d3_clip_id, optional=True),
+        Source("h36m_videopose3d", pattern="data_3d_h36m.npz", clip_id=s.release_id, optional=True),
+        Source("hml_index", pattern="index.csv", clip_id=s.release_id, optional=True),
+        Source("hml_texts", pattern="texts/*.txt", clip_id=text_id, optional=True),
+        Source("hml_splits_files", pattern="{train,val,test,train_val,all}.txt", optional=True),
     ],
     stages=[s.ntu_clip, s.humanact12_clip, s.body_model, s.humanact12_actor_clips, s.uestc_clips,
-            humanact12_mapped],
+            humanact12_mapped,
+            ab.amass_body_models, ab.amass_clips, ab.babel_sequences, ab.babel_sequence, ab.babel_index,
+            ab.babel_clips, ab.babel_label_index, ab.babel_segments,
+            s.h36m_expmap_clip, s.h36m_d3_clip, s.h36m_videopose3d_clips, h36m17, h36m_ltd22,
+            hml.hml_index_rows, hml.hml_row, hml.hml_rows_by_source, hml.hml_splits, hml.hml_pose_data,
+            hml.hml_crops, hml.hml_mirror, hml.hml_texts_of_original, hml.humanml3d_joints],
     description="every raw source through its reader into canonical clip records",
 )
 
 
 def example_workspace(root: Path, clips: int = 12, seed: int = 0) -> dict[str, str]:
     """Synthetic raw datasets under ``root/raw`` (``motionpipe synth``; quirks are for ``synth --quirks``)."""
-    from stages.synth.datasets import synthesize
+    from stages.synth.datasets import SOURCES, synthesize
 
-    synthesize(root / "raw", ["ntu", "humanact12", "uestc"], clips, seed)
+    synthesize(root / "raw", list(SOURCES), clips, seed)
     return {"ntu": "raw/ntu", "humanact12": "raw/humanact12", "humanact12_actor": "raw/HumanAct12Poses",
             "uestc": "raw/uestc", "uestc_names": "raw/uestc", "uestc_frames": "raw/uestc",
-            "uestc_classes": "raw/uestc"}
+            "uestc_classes": "raw/uestc", "amass": "raw/amass", "babel": "raw/babel/babel_v1.0_release",
+            "babel_labels": "raw/babel", "h36m_expmap": "raw/h36m/dataset", "h36m_d3": "raw/h36m",
+            "h36m_videopose3d": "raw/h36m", "hml_index": "raw/humanml3d", "hml_texts": "raw/humanml3d",
+            "hml_splits_files": "raw/humanml3d"}

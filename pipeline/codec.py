@@ -29,7 +29,8 @@ def _npy_bytes(array: Any) -> bytes:
     if array.dtype.hasobject:
         raise TypeError("object arrays cannot be stored (they would need pickle)")
     buf = io.BytesIO()
-    np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
+    # np.require keeps 0-d arrays 0-d (np.ascontiguousarray would make them 1-d)
+    np.save(buf, np.require(array, requirements="C"), allow_pickle=False)
     return buf.getvalue()
 
 

@@ -427,7 +427,8 @@ class Planner:
                 else:
                     u.state, u.reason = "quarantined", "quarantined earlier with the same key"
                 return
-            if all(d in self.blobs for _, d in u.previous_outputs) and u.previous_outputs:
+            # an expand unit may rightly have produced no child (e.g. a file it skips)
+            if all(d in self.blobs for _, d in u.previous_outputs) and (u.previous_outputs or stage.expand):
                 u.state = "fresh"
             else:
                 u.state, u.reason = "stale", "output missing"
@@ -435,7 +436,7 @@ class Planner:
         reason = self.reason(stage, static, u, head, port_digests)
         if u.key in known:
             cached = self.manifest.action_outputs(u.key)
-            if cached and all(d in self.blobs for _, d in cached):
+            if (cached or stage.expand) and all(d in self.blobs for _, d in cached):
                 u.state, u.reason, u.cached_outputs = "cached", reason, cached
                 return
         u.state, u.reason = "stale", reason

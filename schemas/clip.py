@@ -12,7 +12,8 @@ Arrays (P actors, T frames, J joints):
   clip's skeleton or, when ``rotation_skeleton`` is set, on that one (UESTC ships SPIN-49 joints
   and SMPL-24 rotations)
 * ``root``      (P, T, 3) float32, optional: root translation in metres
-* ``channels``  extra per-joint source channels, each (P, T, J, k), e.g. NTU ``depth_xy``
+* ``channels``  extra source channels: per joint (P, T, J, k), e.g. NTU ``depth_xy``, or per
+  frame (P, T, k), e.g. AMASS ``dmpls``
 
 Metadata (JSON): ``clip_id`` (stable, from the source's own naming), ``source``,
 ``source_meta`` (subject, camera, setup, replication, view, ...), ``fps``, ``skeleton``,
@@ -44,6 +45,10 @@ FRAMES: dict[str, list[list[float]]] = {
     "kinect_camera": IDENTITY,
     # z-up worlds (AMASS, Human3.6M): a -90 degree rotation about x makes y up.
     "z_up": [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
+    # HumanML3D's pose_data: z-up (x, y, z) stored as (x, z, y), a reflection of the canonical frame.
+    "humanml3d_pose_data": [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
+    # HumanML3D's joints/ (pose_data with x negated): the canonical frame turned 180 degrees about y.
+    "humanml3d": [[-1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
 }
 
 
@@ -92,8 +97,10 @@ class ClipRecord:
                 raise SchemaError(f"clip.rotations: expected (P, T, {want}, 3, 3) for skeleton "
                                   f"{self.rotation_skeleton or self.skeleton}, got {self.rotations.shape}")
         for name, arr in self.channels.items():
-            if arr.ndim != 4 or arr.shape[:3] != self.joints.shape[:3]:
-                raise SchemaError(f"clip.channels.{name}: expected (P, T, J, k) with P, T, J = "
+            per_joint = arr.ndim == 4 and arr.shape[:3] == self.joints.shape[:3]
+            per_frame = arr.ndim == 3 and arr.shape[:2] == self.joints.shape[:2]
+            if not (per_joint or per_frame):
+                raise SchemaError(f"clip.channels.{name}: expected (P, T, J, k) or (P, T, k) with P, T, J = "
                                   f"{self.joints.shape[:3]}, got {arr.shape}")
         for i, label in enumerate(self.labels):
             if set(label) != {"space", "id", "name"}:

@@ -8,9 +8,10 @@ Two ways to get joint positions:
   joints; :func:`rest_joints` gives the shaped rest skeleton ``J_regressor @ (v_template +
   shapedirs . betas)`` (DSAG's "mean_pose"). AMASS motions use SMPL-H, ExPose/DSAG use SMPL-X
   (shared/docs/sources.md §4.2, models_dsag_umcvae.md §1.1).
-* Without one: :func:`default_rest_offsets` builds a 24-joint SMPL-layout T-pose skeleton from
-  published segment-length ratios (Winter 2009, after Drillis & Contini 1966) for a given stature;
-  clips built on it should record :data:`DEFAULT_REST_PROVENANCE`.
+* Without one: :func:`default_rest_offsets` builds an SMPL (24), SMPL-H (52) or SMPL-X (55)
+  T-pose skeleton from published segment-length ratios (Winter 2009, after Drillis & Contini
+  1966) for a given stature (fingers, jaw and eyes placed by our own choice); clips built on it
+  should record :data:`DEFAULT_REST_PROVENANCE`.
 
 Model files, as ``smplx`` 0.1.28 reads them (its ``body_models.py``):
 
@@ -95,6 +96,22 @@ class BodyModelFileNotFound(BodyModelError, FileNotFoundError):
 
 ModelType = Literal["smpl", "smplh", "smplx"]
 Gender = Literal["neutral", "male", "female"]
+
+
+def model_file_kind(rel: str) -> tuple[str, str] | None:
+    """(model type, gender) of a body-model file from its name, as smplx and AMASS name them:
+    ``SMPLH_MALE.pkl``, ``smplx/SMPLX_NEUTRAL.npz``, ``smplh/male/model.npz``; else None."""
+    from pathlib import PurePosixPath
+
+    path = PurePosixPath(rel.lower())
+    stem = path.name.split(".")[0]
+    parts = stem.split("_")
+    if len(parts) == 2 and parts[0] in MODEL_PARENTS and parts[1] in ("male", "female", "neutral"):
+        return parts[0], parts[1]
+    if (stem == "model" and len(path.parts) >= 3 and path.parts[-2] in ("male", "female", "neutral")
+            and path.parts[-3] in MODEL_PARENTS):
+        return path.parts[-3], path.parts[-2]
+    return None
 
 
 @dataclass(frozen=True)
@@ -600,44 +617,117 @@ def _smpl24_rest_positions(h: float) -> np.ndarray:
     return pos
 
 
+# SMPL-H / SMPL-X hands and face (schemas/skeletons.py names, sources.md §6.2-6.3). Winter gives
+# only the whole hand length (0.108 H, wrist to middle fingertip); every number below is OUR OWN
+# placement choice, in fractions of that hand length L, meant to be plausible rather than measured.
+# The rest hand is flat, palm down, fingers straight along the arm (T-pose): for the left hand
+# +x runs from the wrist to the fingertips and the thumb side faces forward (+z); the right hand
+# is its mirror image (x negated). Per finger: knuckle (joint 1, MCP) distance from the wrist
+# along the arm, its forward offset (z), then the proximal (joint 1 -> 2) and middle (2 -> 3)
+# phalanx lengths; the distal phalanx (3 -> tip) has no joint. Middle finger: 0.52 + 0.23 + 0.14
+# to the last joint, about 0.11 L of distal phalanx left to reach the tip at 1.0 L.
+_FINGERS = ("index", "middle", "pinky", "ring")  # SMPL-H order; the thumb comes last
+_FINGER_KNUCKLE = {"index": 0.50, "middle": 0.52, "pinky": 0.45, "ring": 0.49}
+_FINGER_FORWARD = {"index": 0.135, "middle": 0.045, "pinky": -0.135, "ring": -0.045}
+_FINGER_PHALANGES = {"index": (0.21, 0.12), "middle": (0.23, 0.14), "pinky": (0.17, 0.10),
+                     "ring": (0.21, 0.13)}
+# Thumb: joint 1 (carpometacarpal) near the wrist on the palm side, then the metacarpal and the
+# proximal phalanx, pointing forward-out at 45 and 30 degrees from the arm axis (our choice).
+_THUMB_BASE = (0.10, -0.04, 0.10)   # (along the arm, up, forward) in L
+_THUMB_SEGMENTS = ((0.22, 45.0), (0.15, 30.0))  # (length in L, angle from the arm axis, degrees)
+# SMPL-X face joints, children of the head joint (OUR choice): the jaw (temporomandibular joint)
+# 0.020 H below and 0.010 H in front of the head joint; the eyes at Winter's eye height, 0.045 H
+# in front of the head joint and 0.0185 H to each side (half of a 63 mm interpupillary distance
+# at 1.70 m, a typical adult value).
+_JAW_BELOW_HEAD, _JAW_FORWARD = 0.020, 0.010
+_EYE_FORWARD, _EYE_HALF_SPACING = 0.045, 0.0185
+_DEFAULT_SKELETONS = ("smpl24", "smplh52", "smplx55")
+
+
+def _hand_rest_positions(h: float, wrist: np.ndarray, side: float) -> np.ndarray:
+    """(15, 3) finger joints of one hand in SMPL-H order (index, middle, pinky, ring, thumb; 1-3
+    each) for the wrist at ``wrist``; ``side`` +1 is the left hand (fingers along +x), -1 the right."""
+    hand = _W_HAND * h
+    out = np.zeros((15, 3))
+    for f, finger in enumerate(_FINGERS):
+        along = _FINGER_KNUCKLE[finger]
+        forward = _FINGER_FORWARD[finger]
+        proximal, middle = _FINGER_PHALANGES[finger]
+        for k, reach in enumerate((along, along + proximal, along + proximal + middle)):
+            out[3 * f + k] = (side * reach * hand, 0.0, forward * hand)
+    joint = np.array(_THUMB_BASE) * hand
+    out[12] = (side * joint[0], joint[1], joint[2])
+    for k, (length, angle) in enumerate(_THUMB_SEGMENTS, start=1):
+        rad = np.deg2rad(angle)
+        joint = joint + length * hand * np.array([np.cos(rad), 0.0, np.sin(rad)])
+        out[12 + k] = (side * joint[0], joint[1], joint[2])
+    return out + wrist
+
+
+def _rest_positions(skeleton: str, h: float) -> np.ndarray:
+    """Absolute T-pose joint positions (J, 3) of ``skeleton``: SMPL-24's body joints 0-21, then
+    (SMPL-X) jaw and eyes, then the left and right hands (SMPL-H / SMPL-X)."""
+    body = _smpl24_rest_positions(h)
+    if skeleton == "smpl24":
+        return body
+    parts = [body[:22]]
+    if skeleton == "smplx55":
+        head = body[15]
+        eye_y = _W_EYE_HEIGHT * h
+        parts.append(np.array([
+            (0.0, head[1] - _JAW_BELOW_HEAD * h, _JAW_FORWARD * h),
+            (+_EYE_HALF_SPACING * h, eye_y, _EYE_FORWARD * h),
+            (-_EYE_HALF_SPACING * h, eye_y, _EYE_FORWARD * h)]))
+    parts.append(_hand_rest_positions(h, body[20], +1.0))
+    parts.append(_hand_rest_positions(h, body[21], -1.0))
+    return np.concatenate(parts)
+
+
 def _check_default_args(skeleton: str, stature: float) -> float:
-    if skeleton != "smpl24":
-        raise ValueError(f"no default rest skeleton for {skeleton!r}; only 'smpl24' is defined")
+    if skeleton not in _DEFAULT_SKELETONS:
+        raise ValueError(f"no default rest skeleton for {skeleton!r}; defined: {', '.join(_DEFAULT_SKELETONS)}")
     stature = float(stature)
     if not np.isfinite(stature) or not 0.3 <= stature <= 2.8:
         raise ValueError(f"stature must be a height in metres between 0.3 and 2.8, got {stature!r}")
     return stature
 
 
-def default_rest_offsets(skeleton: str = "smpl24", stature: float = DEFAULT_STATURE) -> np.ndarray:
-    """Rest-pose joint offsets (24, 3) in metres for the SMPL 24-joint tree, without a body model.
+def _default_parents(skeleton: str) -> tuple[int, ...]:
+    return {"smpl24": SMPL24_PARENTS, "smplh52": SMPLH52_PARENTS, "smplx55": SMPLX55_PARENTS}[skeleton]
 
-    ``offsets[j]`` is joint j's rest position minus its parent's (:data:`SMPL24_PARENTS`); the
-    root's offset is its rest position, the pelvis above the floor point (0, 0, 0), so that
-    identity-rotation forward kinematics stands the skeleton on the floor (the convention of
-    ``schemas.kinematics``). Axes as in SMPL: y up, +z forward (the way the body faces), +x to
-    the body's left; T-pose (arms horizontal along +-x, legs straight down).
+
+def default_rest_offsets(skeleton: str = "smpl24", stature: float = DEFAULT_STATURE) -> np.ndarray:
+    """Rest-pose joint offsets (J, 3) in metres for the SMPL (24), SMPL-H (52, ``"smplh52"``) or
+    SMPL-X (55, ``"smplx55"``) tree, without a body model.
+
+    ``offsets[j]`` is joint j's rest position minus its parent's (the tree of
+    ``schemas.skeletons``); the root's offset is its rest position, the pelvis above the floor
+    point (0, 0, 0), so that identity-rotation forward kinematics stands the skeleton on the floor
+    (the convention of ``schemas.kinematics``). Axes as in SMPL: y up, +z forward (the way the
+    body faces), +x to the body's left; T-pose (arms horizontal along +-x, legs straight down,
+    hands flat and palm down).
 
     Lengths scale linearly with ``stature`` from the segment ratios of Winter (2009, Fig. 4.1,
     after Drillis & Contini 1966): thigh 0.245 H, shank 0.246 H, upper arm 0.186 H, forearm
     0.146 H, hand 0.108 H, foot 0.152 H, shoulder width 0.259 H, hip width 0.191 H, and the
     standing heights of hip, knee, ankle, chest, shoulder, chin and eye. The placement of joints
-    the figure does not locate (pelvis, spine, collars, joint centres inside the widths) is our
-    own choice and is marked in the source. Record :func:`default_rest_provenance` with clips
-    that use it. The skeleton is exactly left/right symmetric.
+    the figure does not locate (pelvis, spine, collars, joint centres inside the widths, every
+    finger joint, the jaw and the eyes) is our own choice and is marked in the source. SMPL-H and
+    SMPL-X share SMPL-24's body joints 0-21 exactly. Record :func:`default_rest_provenance` with
+    clips that use it. The skeleton is exactly left/right symmetric.
     """
     h = _check_default_args(skeleton, stature)
-    pos = _smpl24_rest_positions(h)
-    parents = np.array(SMPL24_PARENTS)
+    pos = _rest_positions(skeleton, h)
+    parents = np.array(_default_parents(skeleton))
     offsets = pos - pos[np.maximum(parents, 0)]
     offsets[0] = pos[0]
     return offsets
 
 
 def default_rest_joints(skeleton: str = "smpl24", stature: float = DEFAULT_STATURE) -> np.ndarray:
-    """Absolute rest joint positions (24, 3) of :func:`default_rest_offsets` (floor at y = 0)."""
+    """Absolute rest joint positions (J, 3) of :func:`default_rest_offsets` (floor at y = 0)."""
     offsets = default_rest_offsets(skeleton, stature)
     pos = np.zeros_like(offsets)
-    for j, p in enumerate(SMPL24_PARENTS):  # parents precede children in SMPL order
+    for j, p in enumerate(_default_parents(skeleton)):  # parents precede children in all three trees
         pos[j] = offsets[j] if p < 0 else pos[p] + offsets[j]
     return pos

@@ -55,10 +55,30 @@ def _read_h36m_expmap(path: Path, index: int | None, fk: str = "correct") -> Any
     return read_h36m_expmap(path, fk=fk)
 
 
+def _read_h36m_d3(path: Path, index: int | None) -> Any:
+    from stages.readers.h36m_positions import read_d3_positions
+
+    return read_d3_positions(path)
+
+
+def _read_videopose3d(path: Path, index: int | None) -> Any:
+    from stages.readers.h36m_positions import VideoPose3DPositions
+
+    clips = VideoPose3DPositions(path)
+    return clips.read(_needs_index(path, index, len(clips)))
+
+
+def _read_amass(path: Path, index: int | None) -> Any:
+    from stages.readers.amass import read_amass_npz
+
+    return read_amass_npz(path)
+
+
 # source name -> read(path, index) -> ClipRecord
 READERS: dict[str, Callable[..., Any]] = {
     "ntu": _read_ntu, "humanact12": _read_humanact12, "humanact12-pkl": _read_humanact12_pkl, "uestc": _read_uestc,
-    "h36m-expmap": _read_h36m_expmap,
+    "h36m-expmap": _read_h36m_expmap, "h36m-d3": _read_h36m_d3, "videopose3d": _read_videopose3d,
+    "amass": _read_amass,
 }
 
 
@@ -74,6 +94,12 @@ def guess_source(path: Path) -> str:
         return "humanact12"
     if path.suffix == ".txt" and path.parent.name.startswith("S"):
         return "h36m-expmap"
+    if path.suffix == ".cdf" or path.name.endswith(".cdf.mat"):
+        return "h36m-d3"
+    if path.name == "data_3d_h36m.npz":
+        return "videopose3d"
+    if path.suffix == ".npz":
+        return "amass"
     raise InputError(f"{path}: cannot tell the source from the name; pass --source {{{','.join(READERS)}}}")
 
 
@@ -178,7 +204,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise InputError(str(exc)) from None
     for source, info in written.items():
-        print(f"{source}: " + ", ".join(f"{k}={v}" for k, v in info.items()))
+        print(f"{source}: " + ", ".join(f"{k}={v}" for k, v in info.items() if not isinstance(v, (list, dict))))
     return 0
 
 
@@ -188,7 +214,8 @@ def register(sub: Any) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--clips", type=int, default=12, help="clips per source (default 12)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--sources", nargs="+", metavar="SOURCE", help="default: all (humanact12 uestc ntu)")
+    p.add_argument("--sources", nargs="+", metavar="SOURCE",
+                   help="default: all (humanact12 uestc ntu amass babel humanml3d h36m)")
     p.add_argument("--quirks", action="store_true",
                    help="include the real files' quirks (CRLF, empty frames, spurious bodies, NaN/zero rows, "
                         "truncated files)")
@@ -198,7 +225,7 @@ def register(sub: Any) -> None:
     p.add_argument("--source", required=True, choices=sorted(READERS))
     p.add_argument("path", help="the raw file (or, for uestc, the dataset folder)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.npz")
-    p.add_argument("--index", type=int, help="entry of a multi-clip pickle (humanact12-pkl, uestc)")
+    p.add_argument("--index", type=int, help="entry of a multi-clip file (humanact12-pkl, uestc, videopose3d)")
     p.add_argument("--fk", choices=["correct", "martinez"],
                    help="h36m-expmap: correct forward kinematics (default) or the Martinez reference's, quirks included")
     p.set_defaults(func=cmd_convert)

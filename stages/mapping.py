@@ -35,7 +35,7 @@ def map_clip(record: ClipRecord, target: str) -> ClipRecord:
         rotations=(record.rotations if separate else np.ascontiguousarray(record.rotations[:, :, idx]))
         if keep and record.rotations is not None else None,
         rotation_skeleton=record.rotation_skeleton,
-        root=record.root, channels={k: np.ascontiguousarray(v[:, :, idx]) for k, v in record.channels.items()})
+        root=record.root, channels={k: np.ascontiguousarray(v[:, :, idx]) if v.ndim == 4 else v for k, v in record.channels.items()})
 
 
 @dataclass(frozen=True)
@@ -48,3 +48,15 @@ class MapParams:
 def humanact12_mapped(clip: dict, params: MapParams) -> dict:
     """HumanAct12 (SMPL-24) clips on another skeleton (default the HumanML3D t2m-22)."""
     return map_clip(ClipRecord.from_record(clip), params.target).validate().to_record()
+
+
+@stage(name="h36m17", version="1", inputs={"clip": Input("h36m_expmap_clip")}, output=CLIP_SCHEMA)
+def h36m17(clip: dict) -> dict:
+    """Human3.6M exp-map clips on the common 17-joint subset (VideoPose3D order)."""
+    return map_clip(ClipRecord.from_record(clip), "h36m17").validate().to_record()
+
+
+@stage(name="h36m_ltd22", version="1", inputs={"clip": Input("h36m_expmap_clip")}, output=CLIP_SCHEMA)
+def h36m_ltd22(clip: dict) -> dict:
+    """Human3.6M exp-map clips on LTD's 22 joints (the 3D motion-prediction protocol)."""
+    return map_clip(ClipRecord.from_record(clip), "h36m_ltd22").validate().to_record()

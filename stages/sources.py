@@ -50,18 +50,19 @@ class BodyModelParams:
 @stage(name="body_model", version="1", inputs={"files": Input("body_models")}, params=BodyModelParams,
        output=BODY_MODEL, granularity="global")
 def body_model(files, params: BodyModelParams) -> dict:
-    """The body-model file the user put in ``[sources.body_models]`` (checked by loading it), or
-    none. Its content digest is in this stage's key, so replacing the file reruns its consumers."""
-    from pathlib import Path
+    """The ``<TYPE>_<GENDER>`` body-model file in ``[sources.body_models]`` (checked by loading
+    it), else its one file with another name, else none (models of other types are ignored). Its content digest is in this stage's key, so replacing the file reruns its consumers."""
+    from stages.body_models import BodyModelConfig, load_body_model, model_file_kind
 
-    from stages.body_models import BodyModelConfig, load_body_model
-
-    if not files:
+    kinds = {c: model_file_kind(files[c].rel) for c in files}
+    chosen = [c for c in files if kinds[c] == (params.model_type, params.gender)]
+    if not chosen:  # a file under a name of the user's own: the only unrecognised one
+        chosen = [c for c in files if kinds[c] is None and files[c].rel.lower().endswith((".pkl", ".npz"))]
+    if not chosen:
         return {"path": None}
-    wanted = f"{params.model_type}_{params.gender}".lower()
-    chosen = [c for c in files if Path(files[c].rel).stem.lower() == wanted] or list(files)
     if len(chosen) != 1:
-        raise ValueError(f"body_models: {len(chosen)} files and none named {wanted.upper()}.pkl/.npz: "
+        raise ValueError(f"body_models: {len(chosen)} files and none named "
+                         f"{params.model_type.upper()}_{params.gender.upper()}.pkl/.npz: "
                          f"{', '.join(files[c].rel for c in chosen)}")
     f = files[chosen[0]]
     load_body_model(BodyModelConfig(params.model_type, f.path, params.gender, params.num_betas))
@@ -116,3 +117,57 @@ def uestc_clips(pickle: SourceFile, names: SourceFile, frames: SourceFile, class
 
     reader = UESTCReader(os.path.dirname(pickle.path), digest=pickle.digest)
     return {rec.clip_id: rec.validate().to_record() for rec in reader}
+
+
+# -- Human3.6M --------------------------------------------------------------------------------
+
+def h36m_expmap_clip_id(rel: str) -> str:
+    """``S1/walking_1.txt`` -> ``S1_walking_1`` (the reader's clip id)."""
+    from stages.readers.h36m import parse_clip_name
+
+    meta = parse_clip_name(rel)
+    return f"{meta['subject']}_{meta['action']}_{meta['subaction']}"
+
+
+def h36m_d3_clip_id(rel: str) -> str:
+    """``S1/MyPoseFeatures/D3_Positions/Eating 2.cdf`` -> ``S1_eating_1`` (metadata.xml takes)."""
+    from stages.readers.h36m_positions import parse_d3_name
+
+    meta = parse_d3_name(rel)
+    return f"{meta['subject']}_{meta['action']}_{meta['subaction']}"
+
+
+def _source_root(raw: SourceFile) -> str:
+    return raw.path[: len(raw.path) - len(raw.rel)]
+
+
+@dataclass(frozen=True)
+class ExpmapParams:
+    fk: Literal["correct", "martinez"] = "correct"
+
+
+@stage(name="h36m_expmap_clip", version="1", inputs={"raw": Input("h36m_expmap")}, params=ExpmapParams,
+       output=CLIP_SCHEMA)
+def h36m_expmap_clip(raw: SourceFile, params: ExpmapParams) -> dict:
+    """One motion-prediction exp-map file (50 Hz, 32 joints; correct or Martinez FK)."""
+    from stages.readers.h36m import read_h36m_expmap
+
+    return read_h36m_expmap(raw.path, root=_source_root(raw), fk=params.fk).validate().to_record()
+
+
+@stage(name="h36m_d3_clip", version="1", inputs={"raw": Input("h36m_d3")}, output=CLIP_SCHEMA)
+def h36m_d3_clip(raw: SourceFile) -> dict:
+    """One official D3_Positions ``.cdf`` (world z-up, mm -> m)."""
+    from stages.readers.h36m_positions import read_d3_positions
+
+    return read_d3_positions(raw.path, root=_source_root(raw)).validate().to_record()
+
+
+@stage(name="h36m_videopose3d_clips", version="1", inputs={"npz": Input("h36m_videopose3d")},
+       output=CLIP_SCHEMA, expand=True)
+def h36m_videopose3d_clips(npz: SourceFile) -> dict:
+    """VideoPose3D's ``data_3d_h36m.npz`` (restricted unpickler): one clip per subject and action."""
+    from stages.readers.h36m_positions import VideoPose3DPositions
+
+    clips = VideoPose3DPositions(npz.path, root=_source_root(npz))
+    return {rec.clip_id: rec.validate().to_record() for rec in clips}

@@ -381,7 +381,7 @@ def test_default_rest_provenance_and_arguments():
                                        "no body model")
     assert default_rest_provenance() == DEFAULT_REST_PROVENANCE
     assert "stature 1.85 m" in default_rest_provenance(1.85)
-    with pytest.raises(ValueError, match="smplh52"):
-        default_rest_offsets("smplh52")
+    with pytest.raises(ValueError, match="ntu25"):
+        default_rest_offsets("ntu25")
     with pytest.raises(ValueError, match="stature"):
         default_rest_offsets(stature=170)

@@ -21,7 +21,7 @@ def _outputs(ws) -> int:
 def test_union_stage_covers_clips_of_either_port(toy):
     _setup(toy)
     out = toy.cli("run")
-    assert "7 executed" in out.stdout  # c0..c5 from raw (c0 from both), x1 from more only
+    assert "14 executed" in out.stdout  # either and pick: c0..c5 from raw (c0 from both), x1 from more only
     assert "notice: either c0: clip c0 is on both sides" in out.stdout + out.stderr
     assert _outputs(toy) == 7
     assert "no-op" in toy.cli("run").stdout
@@ -31,7 +31,16 @@ def test_union_stage_reruns_only_the_changed_side_and_drops_vanished_clips(toy):
     _setup(toy)
     toy.cli("run")
     (toy.root / "more" / "x1.txt").write_text("9 9\n")
-    assert "1 executed" in toy.cli("run").stdout
+    assert "2 executed" in toy.cli("run").stdout  # x1 in either and pick
     (toy.root / "more" / "x1.txt").unlink()
     toy.cli("run")
     assert _outputs(toy) == 6
+
+
+def test_expand_units_without_children_stay_up_to_date(toy):
+    _setup(toy)
+    toy.cli("run")
+    stages = json.loads(toy.cli("status", "--json").stdout)["stages"]
+    pick = next(s for s in stages if s["stage"] == "pick")
+    assert pick["ok"] == 7 and 0 < pick["outputs"] < 7  # some units kept nothing
+    assert "no-op" in toy.cli("run").stdout

@@ -1203,3 +1203,11 @@ def test_source_pattern_braces_and_folder_crossing_star():
     assert pattern_matcher("*.txt")("texts/000000.txt")  # "*" crosses folders
     with pytest.raises(SourceError, match="unbalanced"):
         expand_braces("{a,b.txt")
+
+
+def test_codec_keeps_zero_dimensional_arrays():
+    value = np.asarray(120.0)
+    back = decode(encode(value)[0])
+    assert back.shape == () and back == 120.0
+    record = decode(encode({"fps": value, "meta": {"a": 1}})[0])
+    assert record["fps"].shape == ()

@@ -120,6 +120,8 @@ def parse_expmap_text(data: bytes, name: str | os.PathLike = "<bytes>") -> np.nd
             raise H36MFormatError(f"{name}: line {i + 1}: expected {NUM_COLUMNS} comma-separated "
                                   f"values, got {what}")
         try:
+            if "_" in line:  # float() accepts digit groups ("1_0" -> 10.0); the format has none
+                raise ValueError
             out[i] = [float(f) for f in fields]
         except ValueError:
             bad = next(k for k, f in enumerate(fields) if not _is_float(f))
@@ -133,6 +135,8 @@ def parse_expmap_text(data: bytes, name: str | os.PathLike = "<bytes>") -> np.nd
 
 
 def _is_float(s: str) -> bool:
+    if "_" in s:
+        return False
     try:
         float(s)
     except ValueError:

@@ -15,7 +15,9 @@ import numpy as np
 
 from stages.synth import motion as mo
 
-SOURCES = ("humanact12", "uestc", "ntu")
+SOURCES = ("humanact12", "uestc", "ntu", "amass", "babel", "humanml3d", "h36m")
+# Sources written over another's clips: BABEL annotates AMASS; HumanML3D indexes AMASS + HumanAct12.
+NEEDS = {"babel": ("amass",), "humanml3d": ("amass", "humanact12")}
 
 # Our procedural actions in each source's label space (documented names in the readers).
 HUMANACT12_FINE = {"walk": 201, "jump": 402, "sit": 701, "throw": 1201, "arm_raise": 604, "wave": 1001}
@@ -68,7 +70,7 @@ def synth_humanact12(root: Path, n_clips: int, seed: int) -> dict[str, Any]:
     names = write_raw_folder(root / "humanact12", clips)
     write_actor_pickle(root / "HumanAct12Poses" / "humanact12poses.pkl", poses, joints3d, ys)
     return {"raw_folder": str(root / "humanact12"), "files": len(names),
-            "pickle": str(root / "HumanAct12Poses" / "humanact12poses.pkl")}
+            "pickle": str(root / "HumanAct12Poses" / "humanact12poses.pkl"), "names": sorted(names)}
 
 
 def synth_uestc(root: Path, n_clips: int, seed: int) -> dict[str, Any]:
@@ -91,19 +93,46 @@ def synth_uestc(root: Path, n_clips: int, seed: int) -> dict[str, Any]:
 
 
 def synthesize(out: Path, sources: list[str], n_clips: int, seed: int, quirks: bool = False) -> dict[str, Any]:
-    """Write every requested source under ``out``; returns what was written, per source."""
+    """Write every requested source under ``out`` (plus the sources they annotate, see
+    :data:`NEEDS`); returns what was written, per source."""
     unknown = [s for s in sources if s not in SOURCES]
     if unknown:
         raise ValueError(f"unknown source(s) {', '.join(unknown)} (choose from {', '.join(SOURCES)})")
+    wanted = set(sources)
+    for source in sources:
+        wanted.update(NEEDS.get(source, ()))
     written: dict[str, Any] = {}
-    for k, source in enumerate(sources):
+    for k, source in enumerate(SOURCES):
+        if source not in wanted:
+            continue
         source_seed = seed * 1000 + k
         if source == "humanact12":
             written[source] = synth_humanact12(out, n_clips, source_seed)
         elif source == "uestc":
             written[source] = synth_uestc(out, n_clips, source_seed)
-        else:
+        elif source == "ntu":
             from stages.synth.ntu_dataset import synth_ntu
 
             written[source] = synth_ntu(out, n_clips, source_seed, quirks=quirks)
+        elif source == "amass":
+            from stages.synth.amass_writer import synth_amass
+
+            written[source] = synth_amass(out, n_clips, source_seed)
+        elif source == "babel":
+            from stages.synth.babel_writer import synth_babel
+
+            written[source] = synth_babel(out, _smplh_clips(written), source_seed)
+        elif source == "humanml3d":
+            from stages.synth.humanml3d_writer import synth_humanml3d
+
+            written[source] = synth_humanml3d(out, _smplh_clips(written), written["humanact12"]["names"], source_seed)
+        else:
+            from stages.synth.h36m_writer import synth_h36m
+
+            written[source] = synth_h36m(out, n_clips, source_seed)
     return written
+
+
+def _smplh_clips(written: dict[str, Any]) -> list[dict[str, Any]]:
+    """The SMPL+H G AMASS clips (BABEL and HumanML3D refer to those, never to SMPL-X G files)."""
+    return [c for c in written["amass"]["clips"] if c["layout"] == "smplh"]

@@ -18,7 +18,7 @@ from toystages.split import collide  # noqa: E402
 
 collide_dag = Dag("collide", sources=[Source("raw", pattern="*.txt")], stages=[parse, scale, split, square, collide])
 
-from toystages.union import either  # noqa: E402
+from toystages.union import either, pick  # noqa: E402
 
 union_dag = Dag("union", sources=[Source("raw", pattern="*.txt"), Source("more", pattern="*.txt", optional=True)],
-                stages=[either])
+                stages=[either, pick])

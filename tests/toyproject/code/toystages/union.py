@@ -14,3 +14,10 @@ def either(raw, more, clip_id):
     side = raw if raw is not None else more
     values = np.array([float(v) for v in side.read_bytes().split()], dtype=np.float64)
     return values if raw is None or more is None else values * 0.0  # both sides: zeros
+
+
+@stage(name="pick", version="1", inputs={"values": Input("either"), "more": Input("more", optional=True)},
+       output=VECTOR, expand=True)
+def pick(values, more, clip_id):
+    """Keeps only clips whose values sum past 10: an expand stage that often produces no child."""
+    return {clip_id: values} if values.sum() > 10 else {}

@@ -1,0 +1,164 @@
+"""The sources DAG over synthetic AMASS, BABEL, HumanML3D and Human3.6M: clip counts, skipped
+shape files, refused paths quarantined one by one, incrementality, and outputs equal to the readers'."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+SOURCES = {"humanact12": "raw/humanact12", "amass": "raw/amass", "babel": "raw/babel/babel_v1.0_release",
+           "babel_labels": "raw/babel", "hml_index": "raw/humanml3d", "hml_texts": "raw/humanml3d",
+           "hml_splits_files": "raw/humanml3d", "h36m_expmap": "raw/h36m/dataset", "h36m_d3": "raw/h36m",
+           "h36m_videopose3d": "raw/h36m"}
+
+
+def mp(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    out = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, cwd=REPO)
+    if check and out.returncode != 0:
+        raise AssertionError(f"motionpipe {' '.join(args)}: {out.returncode}\n{out.stdout}\n{out.stderr}")
+    return out
+
+
+@pytest.fixture(scope="module")
+def raw(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("raw")
+    mp("synth", "--out", str(root), "--sources", "amass", "babel", "humanml3d", "h36m", "--clips", "8", "--seed", "5")
+    return root
+
+
+def make_workspace(raw: Path, where: Path) -> Path:
+    shutil.copytree(raw, where / "raw")
+    toml = ["[run]", 'dag = "sources"', "[executor]", 'kind = "serial"']
+    for name, path in SOURCES.items():
+        toml += [f"[sources.{name}]", f'path = "{path}"']
+    # Sources the DAG requires but this test does not exercise: empty folders.
+    for name in ("ntu", "humanact12_actor", "uestc", "uestc_names", "uestc_frames", "uestc_classes"):
+        (where / "empty").mkdir(exist_ok=True)
+        toml += [f"[sources.{name}]", 'path = "empty"']
+    (where / "pipeline.toml").write_text("\n".join(toml) + "\n")
+    return where
+
+
+def status(ws: Path) -> dict[str, dict]:
+    return {s["stage"]: s for s in json.loads(mp("-C", str(ws), "status", "--json").stdout)["stages"]}
+
+
+def output(ws: Path, stage: str, clip: str):
+    """A stage's current output for one clip, decoded."""
+    from pipeline.cas import BlobStore
+    from pipeline.codec import decode
+    from pipeline.manifest import Manifest
+
+    manifest = Manifest(ws / ".motionpipe" / "manifest.sqlite", readonly=True)
+    digest = manifest.outputs(stage)[clip]
+    return decode(BlobStore(ws / ".motionpipe").get(digest))
+
+
+@pytest.fixture(scope="module")
+def built(raw, tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    ws = make_workspace(raw, tmp_path_factory.mktemp("ws"))
+    return ws, mp("-C", str(ws), "run")
+
+
+def test_every_source_builds_and_shape_files_are_skipped_with_a_notice(built, raw):
+    ws, run = built
+    motion_files = sorted(p for p in (raw / "amass").rglob("*.npz") if p.name != "shape.npz")
+    shapes = sorted((raw / "amass").rglob("shape.npz"))
+    assert shapes and (run.stdout + run.stderr).count("subject shape file, no poses") == len(shapes)
+    st = status(ws)
+    assert st["amass_clips"]["ok"] == len(motion_files) + len(shapes)
+    assert st["amass_clips"]["outputs"] == len(motion_files)
+    index_rows = (raw / "humanml3d" / "index.csv").read_text().strip().splitlines()[1:]
+    assert st["hml_crops"]["outputs"] == len(index_rows)
+    assert st["humanml3d_joints"]["outputs"] == 2 * len(index_rows) and st["humanml3d_joints"]["quarantined"] == 0
+    assert st["babel_segments"]["outputs"] > 0 and st["babel_clips"]["outputs"] > 0
+    assert st["h36m_d3_clip"]["outputs"] == st["h36m_expmap_clip"]["outputs"] == st["h36m17"]["outputs"]
+    assert "no-op" in mp("-C", str(ws), "run").stdout
+
+
+def test_humanml3d_clip_equals_the_readers_applied_by_hand(built, raw):
+    from schemas.clip import ClipRecord
+    from stages.readers.amass import read_amass_npz
+    from stages.readers.humanml3d import amass_pose_data, crop_index_row, mirror_joints, parse_index_csv
+
+    ws, _ = built
+    rows = parse_index_csv((raw / "humanml3d" / "index.csv").read_bytes(), "index.csv")
+    row = next(r for r in rows if r.source == "amass")
+    amass = read_amass_npz(raw / "amass" / f"{row.source_clip_id}.npz", rel=f"{row.source_clip_id}.npz")
+    expected = crop_index_row(amass_pose_data(amass.joints[0].astype(np.float64),
+                                              amass.source_meta["mocap_framerate_raw"]), row)
+    clip = ClipRecord.from_record(output(ws, "humanml3d_joints", row.new_name))
+    np.testing.assert_allclose(clip.joints[0], expected, atol=1e-6)
+    assert clip.frame == "humanml3d" and clip.source_meta["split"] in ("train", "val", "test")
+    assert clip.captions and clip.captions[0]["text"]
+    mirrored = ClipRecord.from_record(output(ws, "humanml3d_joints", "M" + row.new_name))
+    np.testing.assert_allclose(mirrored.joints[0], mirror_joints(expected), atol=1e-6)
+
+
+def test_babel_segments_carry_the_action_label_and_the_raw_label_caption(built):
+    ws, _ = built
+    from schemas.clip import ClipRecord
+    from pipeline.manifest import Manifest
+
+    manifest = Manifest(ws / ".motionpipe" / "manifest.sqlite", readonly=True)
+    clip_id = sorted(manifest.outputs("babel_segments"))[0]
+    seg = ClipRecord.from_record(output(ws, "babel_segments", clip_id))
+    parent = ClipRecord.from_record(output(ws, "babel_clips", clip_id.split("#")[0]))
+    assert seg.labels[0]["space"] == "babel120" and seg.captions[0]["text"]
+    assert 0 < seg.frames <= parent.frames
+    lo, hi = seg.provenance["frame_range"]
+    np.testing.assert_array_equal(seg.joints, parent.joints[:, lo:hi])
+
+
+def test_paths_that_escape_the_root_are_quarantined_alone_and_never_opened(raw, tmp_path):
+    ws = make_workspace(raw, tmp_path)
+    secret = tmp_path / "secret.npz"
+    secret.write_bytes(b"must never be read")
+    release = ws / "raw" / "babel" / "babel_v1.0_release" / "val.json"
+    data = json.loads(release.read_text())
+    sid = sorted(data, key=int)[0]
+    data[sid]["feat_p"] = "CMU/CMU/../../../../secret.npz"
+    release.write_text(json.dumps(data, indent=2))
+    index = ws / "raw" / "humanml3d" / "index.csv"
+    lines = index.read_text().splitlines()
+    name = lines[1].rsplit(",", 1)[1]
+    lines[1] = f"./pose_data/../../secret.npy,0,10,{name}"
+    index.write_text("\n".join(lines) + "\n")
+    run = mp("-C", str(ws), "run", check=False)
+    assert run.returncode == 1
+    rows = json.loads(mp("-C", str(ws), "quarantine", "list", "--json").stdout)
+    assert sorted((r["stage"], r["clip"]) for r in rows) == [("babel_sequence", f"val/{sid}"),
+                                                            ("hml_row", name[:-4])]
+    assert all("PathEscapeError" == r["error_type"] and "refused" in r["message"] for r in rows)
+    st = status(ws)
+    assert st["humanml3d_joints"]["outputs"] == 2 * (len(lines) - 2)  # every other row still built
+
+
+def test_changing_one_amass_file_reruns_only_its_clips(raw, tmp_path):
+    from stages.readers.humanml3d import parse_index_csv
+
+    ws = make_workspace(raw, tmp_path)
+    mp("-C", str(ws), "run")
+    rows = parse_index_csv((ws / "raw" / "humanml3d" / "index.csv").read_bytes(), "index.csv")
+    target = next(r for r in rows if r.source == "amass").source_clip_id
+    path = ws / "raw" / "amass" / f"{target}.npz"
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["trans"] = arrays["trans"] + 0.25
+    np.savez(path, **arrays)
+    done = mp("-C", str(ws), "run")
+    run = done.stdout + done.stderr
+    assert "[amass_clips] done: 1 executed" in run
+    assert "[hml_pose_data] done: 1 executed" in run
+    n_rows = sum(r.source_clip_id == target for r in rows)
+    assert f"[humanml3d_joints] done: {2 * n_rows} executed" in run
+    untouched = [line for line in run.splitlines() if line.startswith(("[h36m", "[babel_label_index]", "[hml_row]"))
+                 and "done:" in line]
+    assert untouched and all("executed" not in line for line in untouched)
