@@ -164,6 +164,15 @@ def load_converted(path: Path) -> Any:
     return ClipRecord.from_record(record)
 
 
+def _short(value: Any) -> Any:
+    """A metadata value for the one-line listing: long lists and tables by their size."""
+    if isinstance(value, list) and len(value) > 6:
+        return f"[{len(value)} items]"
+    if isinstance(value, dict) and len(json.dumps(value)) > 80:
+        return f"{{{len(value)} keys}}"
+    return value
+
+
 def cmd_inspect(args: argparse.Namespace) -> int:
     path = Path(args.path)
     if path.suffix == ".npz" and args.source is None:
@@ -186,7 +195,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     for cap in info["captions"][:5]:
         print(f"  caption [{cap['start']}-{cap['end']} s]: {cap['text']}")
     if info["source_meta"]:
-        print("  " + ", ".join(f"{k}={v}" for k, v in sorted(info["source_meta"].items())))
+        print("  " + ", ".join(f"{k}={_short(v)}" for k, v in sorted(info["source_meta"].items())))
     prov = info["provenance"]
     if prov:
         print(f"  from {prov.get('path')} (sha256 {str(prov.get('digest', ''))[:16]}), frames {prov.get('frame_range')}")

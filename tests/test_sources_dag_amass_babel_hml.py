@@ -4,6 +4,7 @@ shape files, refused paths quarantined one by one, incrementality, and outputs e
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -131,10 +132,13 @@ def test_paths_that_escape_the_root_are_quarantined_alone_and_never_opened(raw, 
     name = lines[1].rsplit(",", 1)[1]
     lines[1] = f"./pose_data/../../secret.npy,0,10,{name}"
     index.write_text("\n".join(lines) + "\n")
+    (ws / "raw" / "amass" / "CMU" / "zz").mkdir(parents=True)
+    os.symlink(secret, ws / "raw" / "amass" / "CMU" / "zz" / "evil_poses.npz")  # a symlink out of the root
     run = mp("-C", str(ws), "run", check=False)
     assert run.returncode == 1
     rows = json.loads(mp("-C", str(ws), "quarantine", "list", "--json").stdout)
-    assert sorted((r["stage"], r["clip"]) for r in rows) == [("babel_sequence", f"val/{sid}"),
+    assert sorted((r["stage"], r["clip"]) for r in rows) == [("amass_clips", "CMU/zz/evil_poses"),
+                                                            ("babel_sequence", f"val/{sid}"),
                                                             ("hml_row", name[:-4])]
     assert all("PathEscapeError" == r["error_type"] and "refused" in r["message"] for r in rows)
     st = status(ws)

@@ -1,8 +1,9 @@
-"""Paths read from data files (BABEL ``feat_p``, HumanML3D ``index.csv``) resolved inside a root.
+"""Paths read from data files (BABEL ``feat_p``, HumanML3D ``index.csv``) and scanned files.
 
 A data file is not trusted to name files: a path that is absolute, has a drive, climbs with
-``..``, or (with a real root) resolves through a symlink to a place outside the root is refused
-with :class:`PathEscapeError`, before anything is opened.
+``..`` or is not POSIX is refused with :class:`PathEscapeError`. The pipeline never opens such a
+path: it maps a clean one to a clip id of a scanned source. A scanned file that a symlink leads
+out of its root is refused by :func:`inside_root`.
 """
 
 from __future__ import annotations
@@ -36,18 +37,6 @@ def normalise_relative(path: str, where: str) -> str:
     if not parts:
         raise PathEscapeError(f"{where}: path {path!r} names the source root itself")
     return posixpath.join(*parts)
-
-
-def resolve_inside(root: str | os.PathLike, path: str, where: str) -> Path:
-    """The file ``root/path`` after checking that ``path`` stays inside ``root`` (symlinks
-    included). The file need not exist; nothing is opened."""
-    rel = normalise_relative(path, where)
-    base = Path(root).resolve()
-    target = (base / rel).resolve()
-    if target != base and base not in target.parents:
-        raise PathEscapeError(f"{where}: path {path!r} resolves to {target}, outside the source root {base} "
-                              f"(a symlink out?); refused")
-    return target
 
 
 def inside_root(file_path: str, rel: str) -> bool:
