@@ -26,6 +26,7 @@ BODY_MODELS = Schema(name="body_model_files", version="1", body=Json())
 BABEL_SEQUENCE = Schema(name="babel_sequence", version="1", body=Json())
 BABEL_INDEX = Schema(name="babel_index", version="1", body=Json())
 LABEL_INDEX = Schema(name="label_index", version="1", body=Json())
+AMASS_NUM_BETAS = 10  # shape coefficients the SMPL+H / SMPL-X models take (smplx: 10 for AMASS's 16-beta files)
 
 @stage(name="amass_body_models", version="1", inputs={"files": Input("body_models")}, output=BODY_MODELS,
        granularity="global")
@@ -91,7 +92,7 @@ def amass_clips(raw: SourceFile, models: dict, clip_id: str) -> dict:
     except NoMotionData as exc:
         notice(str(exc))
         return {}
-    model, _ = model_for(models, model_type, gender, 10)
+    model, _ = model_for(models, model_type, gender, AMASS_NUM_BETAS)
     record = read_amass_npz(raw.path, rel=raw.rel, digest=raw.digest, body_model=model)
     return {clip_id: record.validate().to_record()}
 

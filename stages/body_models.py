@@ -100,7 +100,7 @@ Gender = Literal["neutral", "male", "female"]
 
 def model_file_kind(rel: str) -> tuple[str, str] | None:
     """(model type, gender) of a body-model file from its name, as smplx and AMASS name them:
-    ``SMPLH_MALE.pkl``, ``smplx/SMPLX_NEUTRAL.npz``, ``smplh/male/model.npz``; else None."""
+    ``SMPLH_MALE.pkl``, ``smplx/SMPLX_NEUTRAL.npz``, ``[smplh/]male/model.npz`` (SMPL+H); else None."""
     from pathlib import PurePosixPath
 
     path = PurePosixPath(rel.lower())
@@ -108,9 +108,10 @@ def model_file_kind(rel: str) -> tuple[str, str] | None:
     parts = stem.split("_")
     if len(parts) == 2 and parts[0] in MODEL_PARENTS and parts[1] in ("male", "female", "neutral"):
         return parts[0], parts[1]
-    if (stem == "model" and len(path.parts) >= 3 and path.parts[-2] in ("male", "female", "neutral")
-            and path.parts[-3] in MODEL_PARENTS):
-        return path.parts[-3], path.parts[-2]
+    if stem == "model" and len(path.parts) >= 2 and path.parts[-2] in ("male", "female", "neutral"):
+        # AMASS's extended SMPL+H release: [smplh/]<gender>/model.npz
+        kind = path.parts[-3] if len(path.parts) >= 3 and path.parts[-3] in MODEL_PARENTS else "smplh"
+        return kind, path.parts[-2]
     return None
 
 

@@ -97,7 +97,7 @@ def humanml3d_gender(source_meta: dict, rule: str) -> str:
 def hml_pose_data(clip: dict, models: dict, params: PoseDataParams) -> dict:
     """An AMASS clip as HumanML3D's ``pose_data/*.npy``: SMPL+H joints (52), every
     ``int(fps / 20)``-th frame, axes (x, y, z) -> (x, z, y)."""
-    from stages.amass_babel import model_for
+    from stages.amass_babel import AMASS_NUM_BETAS, model_for
     from stages.body_models import joints_from_pose
     from stages.readers.humanml3d import amass_pose_data, downsample_step
     from schemas.skeletons import get_mapping
@@ -112,7 +112,11 @@ def hml_pose_data(clip: dict, models: dict, params: PoseDataParams) -> dict:
         notes.append(f"{record.skeleton} joints mapped to smplh52 (HumanML3D uses SMPL+H)")
     gender = humanml3d_gender(meta, params.gender_rule)
     model, info = model_for(models, "smplh", gender, params.num_betas)
-    if model is not None and record.skeleton == "smplh52":
+    _, used = model_for(models, "smplh", meta.get("gender", "neutral"), AMASS_NUM_BETAS)
+    if model is not None and record.skeleton == "smplh52" and info == used and params.num_betas == AMASS_NUM_BETAS:
+        notes.append(f"SMPL+H {gender} model {info['rel']} (HumanML3D rule '{params.gender_rule}'): the AMASS "
+                     f"clip's own joints, {params.num_betas} betas, DMPLs not applied (as the reference)")
+    elif model is not None and record.skeleton == "smplh52":
         aa = record.channels["axis_angle"][0].reshape(record.frames, -1)
         betas = np.asarray(meta["betas"][: params.num_betas], dtype=np.float64)
         joints = joints_from_pose(model, aa[:, :3], aa[:, 3:66], betas=betas, transl=record.root[0],

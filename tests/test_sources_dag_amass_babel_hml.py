@@ -166,3 +166,44 @@ def test_changing_one_amass_file_reruns_only_its_clips(raw, tmp_path):
     untouched = [line for line in run.splitlines() if line.startswith(("[h36m", "[babel_label_index]", "[hml_row]"))
                  and "done:" in line]
     assert untouched and all("executed" not in line for line in untouched)
+
+
+def test_body_models_drive_amass_joints_and_humanml3d_picks_its_own_gender(raw, tmp_path):
+    """With SMPL+H models configured, AMASS joints come from the file's gender model; HumanML3D's
+    pose data use the male model only for a str "male" (a bytes b"male" gets the female model)."""
+    from synthetic_body_model import write_synthetic_model
+
+    from schemas.clip import ClipRecord
+    from stages.body_models import BodyModelConfig, joints_from_pose, load_body_model
+    from stages.readers.amass import read_amass_npz
+    from stages.readers.humanml3d import amass_pose_data
+
+    ws = make_workspace(raw, tmp_path)
+    models = {g: write_synthetic_model(ws / "models" / "smplh", "smplh", g, layout="amass", seed=i)
+              for i, g in enumerate(("male", "female"))}
+    with open(ws / "pipeline.toml", "a") as f:
+        f.write('[sources.body_models]\npath = "models"\n')
+    mp("-C", str(ws), "run")
+    loaded = {g: load_body_model(BodyModelConfig("smplh", m.path, g, 10)) for g, m in models.items()}
+    clips = {}
+    for path in sorted((ws / "raw" / "amass").rglob("*_poses.npz")):
+        rel = path.relative_to(ws / "raw" / "amass").as_posix()
+        clips[rel[:-4]] = read_amass_npz(path, rel=rel)
+    by_encoding = {(c.source_meta["gender"], c.source_meta["gender_encoding"]): cid for cid, c in clips.items()}
+    assert ("male", "bytes") in by_encoding and ("male", "str") in by_encoding
+    for (gender, encoding), cid in sorted(by_encoding.items()):
+        if gender not in loaded:
+            continue
+        plain = clips[cid]
+        expected = read_amass_npz(ws / "raw" / "amass" / f"{cid}.npz", rel=f"{cid}.npz", body_model=loaded[gender])
+        got = ClipRecord.from_record(output(ws, "amass_clips", cid))
+        np.testing.assert_allclose(got.joints, expected.joints, atol=1e-5)
+        hml_gender = "male" if (gender, encoding) == ("male", "str") else "female"
+        aa = plain.channels["axis_angle"][0].reshape(plain.frames, 156)
+        joints = joints_from_pose(loaded[hml_gender], aa[:, :3], aa[:, 3:66], betas=plain.source_meta["betas"][:10],
+                                  transl=plain.root[0], left_hand_pose=aa[:, 66:111], right_hand_pose=aa[:, 111:])
+        pose = ClipRecord.from_record(output(ws, "hml_pose_data", cid))
+        np.testing.assert_allclose(pose.joints[0], amass_pose_data(joints.astype(np.float64),
+                                                                   plain.source_meta["mocap_framerate_raw"]),
+                                   atol=1e-5, err_msg=f"{cid} ({gender}, {encoding})")
+        assert any(f"SMPL+H {hml_gender} model" in n for n in pose.provenance["notes"])
