@@ -10,6 +10,7 @@ import functools
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 from .cas import BlobStore
@@ -22,6 +23,26 @@ from .manifest import Manifest
 from .params import bind_params
 from .planner import PENDING, Availability, Planner, StagePlan, derived_roots, paused_gc
 from .sources import ScanResult, scan_source
+
+
+class StageOutputs(Mapping):
+    """A stage's outputs, decoded on access: what export commands and notebooks read."""
+
+    def __init__(self, stage: str, digests: dict[str, str], blobs: BlobStore):
+        self.stage = stage
+        self.digests = dict(sorted(digests.items()))
+        self._blobs = blobs
+
+    def __getitem__(self, clip: str) -> Any:
+        from .codec import decode
+
+        return decode(self._blobs.get(self.digests[clip]))
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.digests)
+
+    def __len__(self) -> int:
+        return len(self.digests)
 
 
 @dataclass
@@ -51,6 +72,15 @@ class Workspace:
         if readonly and not self.manifest_path.exists():
             raise ConfigError(f"{self.store}: no manifest yet (run 'motionpipe run' first)")
         return Manifest(self.manifest_path, readonly=readonly)
+
+    def read_outputs(self, stage: str) -> "StageOutputs":
+        """The current outputs of ``stage`` as a lazy mapping clip id -> decoded value (sorted)."""
+        manifest = self.manifest(readonly=True)
+        try:
+            digests = manifest.outputs(stage)
+        finally:
+            manifest.close()
+        return StageOutputs(stage, digests, self.blobs)
 
     def import_paths(self) -> list[str]:
         paths = [str(p) for p in self.config.python_path]

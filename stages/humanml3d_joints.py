@@ -81,6 +81,9 @@ class PoseDataParams:
     # (bytes genders, "female" and "neutral" get the female model); "file": the file's gender.
     gender_rule: Literal["humanml3d", "file"] = "humanml3d"
     num_betas: int = 10
+    # "step": the reference's every int(fps/20)-th frame (250 fps -> 20.8 fps, 59.99 -> 30 fps);
+    # "linear": exactly 20 fps by linear interpolation in time.
+    resample: Literal["step", "linear"] = "step"
 
 
 def humanml3d_gender(source_meta: dict, rule: str) -> str:
@@ -99,7 +102,7 @@ def hml_pose_data(clip: dict, models: dict, params: PoseDataParams) -> dict:
     ``int(fps / 20)``-th frame, axes (x, y, z) -> (x, z, y)."""
     from stages.amass_babel import AMASS_NUM_BETAS, model_for
     from stages.body_models import joints_from_pose
-    from stages.readers.humanml3d import amass_pose_data, downsample_step
+    from stages.readers.humanml3d import TARGET_FPS, amass_pose_data, downsample_step
     from schemas.skeletons import get_mapping
 
     record = ClipRecord.from_record(clip)
@@ -125,15 +128,20 @@ def hml_pose_data(clip: dict, models: dict, params: PoseDataParams) -> dict:
                      f"{params.num_betas} betas, DMPLs not applied (as the reference)")
     else:
         notes.append("no SMPL+H model configured: the AMASS clip's own joints (see its notes)")
-    step = downsample_step(fps_raw)
-    pose = amass_pose_data(joints, fps_raw)
-    keep = np.arange(0, record.frames, step)
+    if params.resample == "step":
+        step = downsample_step(fps_raw)
+        pose, fps = amass_pose_data(joints, fps_raw), fps_raw / step
+        notes.append(f"every {step}th frame of {fps_raw:g} fps (HumanML3D step int(fps/20); {fps:g} fps)")
+    else:
+        from stages.resample import resample_linear
+
+        pose, fps = amass_pose_data(resample_linear(joints, fps_raw, TARGET_FPS), TARGET_FPS), TARGET_FPS
+        notes.append(f"{fps_raw:g} fps resampled to exactly 20 fps (linear in time; not the reference's step rule)")
     out = ClipRecord(
-        clip_id=record.clip_id, source=record.source, fps=fps_raw / step, skeleton="smplh52",
-        joints=pose[None].astype(np.float32), valid=record.valid[:, keep], frame="humanml3d_pose_data",
-        source_meta=meta, labels=record.labels, captions=record.captions,
-        provenance={**record.provenance, "notes": _notes(record, *notes, f"every {step}th frame of {fps_raw:g} fps "
-                                                         f"(HumanML3D step int(fps/20); {fps_raw / step:g} fps)")})
+        clip_id=record.clip_id, source=record.source, fps=fps, skeleton="smplh52",
+        joints=pose[None].astype(np.float32), valid=np.ones((1, pose.shape[0]), dtype=bool),
+        frame="humanml3d_pose_data", source_meta=meta, labels=record.labels, captions=record.captions,
+        provenance={**record.provenance, "notes": _notes(record, *notes)})
     return out.validate().to_record()
 
 
