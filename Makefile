@@ -25,6 +25,7 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/bench_plan_noop.py
 	$(PY) bench/bench_executor_overhead.py
+	$(PY) bench/bench_hml263.py --quick
 
 clean:
 	rm -rf $(VENV) build .pytest_cache

@@ -66,7 +66,7 @@ class Dag:
                     raise DagError(f"{where}: no source or stage named {inp.ref!r}")
                 if inp.broadcast and upstream.granularity != "global":
                     raise DagError(f"{where}: broadcast needs a global stage, {inp.ref!r} is {upstream.granularity}")
-                if not inp.broadcast and upstream.granularity == "global":
+                if not inp.broadcast and upstream.granularity == "global" and st.granularity != "global":
                     raise DagError(f"{where}: {inp.ref!r} is global; declare the port with broadcast=True")
         self.stages = self._toposort(stage_list)
 

@@ -1,5 +1,5 @@
-"""Dataset commands of the ``motionpipe`` CLI: ``synth``, ``convert`` and ``inspect`` (entry point
-``motionpipe.commands``). Heavy imports happen inside the commands, never at registration."""
+"""Dataset commands of the ``motionpipe`` CLI: ``synth``, ``convert`` and ``inspect``, plus the
+HumanML3D ones of ``stages.hml3d_commands`` (entry point ``motionpipe.commands``). Heavy imports happen inside the commands, never at registration."""
 
 from __future__ import annotations
 
@@ -245,4 +245,8 @@ def register(sub: Any) -> None:
     p.add_argument("--index", type=int)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_inspect)
+
+    from stages import hml3d_commands
+
+    hml3d_commands.register(sub)
 

@@ -1160,6 +1160,12 @@ def test_dag_global_consumed_without_broadcast():
         Dag("d", sources=[RAW], stages=[g, d])
 
 
+def test_dag_global_stage_reads_a_global_stage_as_a_one_entry_mapping():
+    g = _st("g", {"x": "raw"}, granularity="global")
+    h = _st("h", {"g": "g"}, granularity="global")
+    assert [st.name for st in Dag("d", sources=[RAW], stages=[h, g]).stages] == ["g", "h"]
+
+
 def test_dag_source_cannot_be_broadcast():
     d = _st("d", {"x": "raw", "y": Input("raw", broadcast=True)})
     with pytest.raises(DagError, match=r"stage 'd' input 'y': a source cannot be broadcast"):

@@ -93,10 +93,11 @@ def _text_file(action: str, frames: int | None, rng: np.random.Generator) -> tup
     for caption in _captions(action, rng):
         start = end = "0.0"
         roll = rng.random()
-        if frames is not None and frames >= 40 and roll < 0.35:
-            duration = frames / hm.TARGET_FPS
-            a = float(rng.uniform(0.0, duration / 2))
-            start, end = _time_text(a), _time_text(min(duration, a + max(1.0, duration / 3)))
+        if frames is not None and frames >= 100 and roll < 0.35:
+            # A sub-range the loaders keep: at least 2.5 s (their window is 40 <= frames < 200).
+            duration = (frames - 1) / hm.TARGET_FPS
+            a = float(rng.uniform(0.0, duration - 2.5))
+            start, end = _time_text(a), _time_text(min(duration, a + max(2.5, duration / 2)))
         elif roll > 0.9:
             start = end = "nan"
         tokens = _tokens(caption)

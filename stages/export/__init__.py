@@ -1,0 +1,1 @@
+"""Exporters: write pipeline outputs in the layouts other projects' loaders read."""

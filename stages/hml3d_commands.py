@@ -1,0 +1,124 @@
+"""HumanML3D commands of the ``motionpipe`` CLI: ``features hml263|recover`` on single files,
+``export hml3d`` (the HumanML3D folder layout from a workspace) and ``validate hml3d``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from stages.commands import InputError
+
+
+def _load_array(path: Path) -> Any:
+    import numpy as np
+
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable .npy file ({exc})") from None
+    if not isinstance(arr, np.ndarray):
+        raise InputError(f"{path}: expected one .npy array, got an archive")
+    return arr
+
+
+def cmd_features(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from stages.features.hml263 import hml263_features, recover_from_ric
+
+    path, out = Path(args.input), Path(args.output)
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    arr = _load_array(path)
+    try:
+        if args.kind == "hml263":
+            if arr.ndim != 3 or arr.shape[1:] != (22, 3):
+                raise InputError(f"{path}: expected joints (T, 22, 3) in the HumanML3D joints/ frame, got {arr.shape}")
+            result = hml263_features(arr.astype(np.float64), mode="fixed" if args.fixed else "compat")
+        else:
+            if arr.ndim != 2 or arr.shape[1] != 263:
+                raise InputError(f"{path}: expected features (T, 263), got {arr.shape}")
+            result = recover_from_ric(arr.astype(np.float32), 22)
+    except ValueError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.save(out, np.ascontiguousarray(result, dtype=np.float32), allow_pickle=False)
+    print(f"{out}: {tuple(result.shape)} float32")
+    return 0
+
+
+def export_clips(ws: Any) -> tuple[list[dict], Any, Any, dict[str, list[str]]]:
+    """What ``export hml3d`` writes, read from the workspace's current outputs."""
+    from pipeline.stage import GLOBAL_UNIT
+
+    features = ws.read_outputs("hml_features")
+    texts = ws.read_outputs("humanml3d_joints")
+    stats = ws.read_outputs("hml_stats")
+    if not features or GLOBAL_UNIT not in stats:
+        raise InputError("no HumanML3D features in this workspace yet: run 'motionpipe run --dag humanml3d' first")
+    clips, splits = [], {"train": [], "val": [], "test": []}
+    for clip_id in features:
+        value = features[clip_id]
+        meta = texts[clip_id]["meta"] if clip_id in texts else {}
+        source_meta = meta.get("source_meta", {})
+        clips.append({"id": clip_id, "features": value["features"], "joints": value["joints"],
+                      "captions": meta.get("captions") or [], "tokens": source_meta.get("tokens")})
+        if source_meta.get("split") in splits:
+            splits[source_meta["split"]].append(clip_id)
+    return clips, stats[GLOBAL_UNIT]["mean"], stats[GLOBAL_UNIT]["std"], splits
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from pipeline.workspace import Workspace
+    from stages.export.hml3d import write_hml3d
+
+    ws = Workspace.open(args.workspace)
+    clips, mean, std, splits = export_clips(ws)
+    unsplit = len(clips) - sum(len(v) for v in splits.values())
+    try:
+        summary = write_hml3d(Path(args.out), clips, mean, std, splits, overwrite=args.overwrite)
+    except (FileExistsError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    print(f"{args.out}: " + ", ".join(f"{k}={v}" for k, v in summary.items() if not isinstance(v, (list, dict))))
+    if unsplit:
+        print(f"warning: {unsplit} clip(s) have no split (configure [sources.hml_splits_files]); "
+              f"they are in no split file")
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from stages.export.hml3d import format_problems, validate_hml3d
+
+    folder = Path(args.dir)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: no such folder")
+    problems = validate_hml3d(folder)
+    if problems:
+        print(format_problems(problems))
+        print(f"{folder}: {len(problems)} problem(s)")
+        return 1
+    print(f"{folder}: valid HumanML3D layout")
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add ``features``, ``export`` and ``validate`` to the ``motionpipe`` parser."""
+    p = sub.add_parser("features", help="HumanML3D 263-dim features of one joints file, or joints back from them")
+    p.add_argument("kind", choices=["hml263", "recover"],
+                   help="hml263: (T,22,3) joints -> (T-1,263); recover: (T,263) -> (T,22,3) (recover_from_ric)")
+    p.add_argument("input", metavar="IN.npy")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.npy")
+    p.add_argument("--fixed", action="store_true", help="hml263: correct the reference's quirks (docs/features.md)")
+    p.set_defaults(func=cmd_features)
+
+    p = sub.add_parser("export", help="write a dataset layout from the workspace's outputs")
+    p.add_argument("layout", choices=["hml3d"], help="hml3d: HumanML3D's new_joints/, new_joint_vecs/, texts/, ...")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--overwrite", action="store_true", help="replace a previous export in DIR")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("validate", help="re-read an exported layout as the training loaders do; list every problem")
+    p.add_argument("layout", choices=["hml3d"])
+    p.add_argument("dir", metavar="DIR")
+    p.set_defaults(func=cmd_validate)
