@@ -20,6 +20,9 @@ test: $(STAMP)
 demo: $(STAMP)
 	test -f $(DEMO)/pipeline.toml || $(VENV)/bin/motionpipe init $(DEMO) --synthetic
 	$(VENV)/bin/motionpipe -C $(DEMO) run
+	$(VENV)/bin/motionpipe -C $(DEMO) run --dag humanml3d
+	$(VENV)/bin/motionpipe -C $(DEMO) export hml3d --out $(DEMO)/HumanML3D --overwrite
+	$(VENV)/bin/motionpipe validate hml3d $(DEMO)/HumanML3D
 	$(VENV)/bin/motionpipe -C $(DEMO) status
 
 bench: $(STAMP)

@@ -120,10 +120,11 @@ def _amass_rows(clip: dict[str, Any], first: bool, rng: np.random.Generator) -> 
         raise ValueError(f"amass clip {rel!r}: dataset {clip['dataset']!r} is not the path's first folder")
     frames_20 = len(range(0, int(clip["frames"]), hm.downsample_step(clip["fps"], f"amass clip {rel!r}")))
     trimmed = frames_20 - hm.lead_in_frames(dataset)
-    if trimmed < 2:
+    # One joint frame more than the loaders' 40-row minimum: the features have T - 1 rows.
+    shortest, longest = _CROP_FRAMES[0] + 1, min(trimmed, _CROP_FRAMES[1])
+    if trimmed < shortest:
         return []
-    count = 2 if first and trimmed >= 4 else int(rng.integers(1, 4 if trimmed >= 8 else 2))
-    shortest, longest = min(trimmed, _CROP_FRAMES[0]), min(trimmed, _CROP_FRAMES[1])
+    count = 2 if first else int(rng.integers(1, 4))
     rows = []
     for _ in range(count):
         length = int(rng.integers(shortest, longest + 1))
