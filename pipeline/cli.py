@@ -164,7 +164,19 @@ def cmd_verify(args: argparse.Namespace) -> int:
     for p in problems:
         print(p)
     print(f"verified {checked} blobs: " + ("all OK" if not problems else f"{len(problems)} problem(s)"))
-    return 1 if problems else 0
+    if not args.rebuild:
+        return 1 if problems else 0
+    from .rebuild import verify_rebuild
+
+    ws = _workspace(args)
+    report = verify_rebuild(ws, ws.load_dag(args.dag), per_stage=args.sample, stages=args.stage, spec=args.dag)
+    for line in report.mismatches + report.failures:
+        print(line)
+    for name in report.skipped:
+        print(f"skipped {name}: not up to date (run it first)")
+    print(f"rebuilt {report.checked} units: " + ("identical bytes" if report.ok else
+          f"{len(report.mismatches)} differ, {len(report.failures)} failed"))
+    return 1 if problems or not report.ok else 0
 
 
 def cmd_gc(args: argparse.Namespace) -> int:
@@ -259,6 +271,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("verify", help="re-hash every blob and check every reference")
     p.add_argument("--repair", action="store_true", help="delete corrupt blobs so the next run rebuilds them")
+    p.add_argument("--rebuild", action="store_true",
+                   help="also recompute a sample of up-to-date units and compare their digests (nothing is written)")
+    p.add_argument("--sample", type=int, default=3, metavar="N",
+                   help="--rebuild: units per stage (a fixed, spread-out choice; 0 = all; default 3)")
+    p.add_argument("--stage", action="append", metavar="NAME", help="--rebuild: only these stages")
+    p.add_argument("--dag", help="--rebuild: the DAG (default: the workspace's)")
     p.set_defaults(func=cmd_verify)
 
     p = sub.add_parser("gc", help="delete blobs that no current output references")
