@@ -224,7 +224,8 @@ def register(sub: Any) -> None:
     p.add_argument("--clips", type=int, default=12, help="clips per source (default 12)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sources", nargs="+", metavar="SOURCE",
-                   help="default: all (humanact12 uestc ntu amass babel humanml3d h36m)")
+                   help="default: all (humanact12 uestc ntu amass babel humanml3d h36m); also xpose "
+                        "(ExPose outputs, Kinect files, videos; under OUT/xpose)")
     p.add_argument("--quirks", action="store_true",
                    help="include the real files' quirks (CRLF, empty frames, spurious bodies, NaN/zero rows, "
                         "truncated files)")
@@ -249,4 +250,8 @@ def register(sub: Any) -> None:
     from stages import hml3d_commands
 
     hml3d_commands.register(sub)
+
+    from stages.xpose import cli as xpose_cli
+
+    xpose_cli.register(sub)
 

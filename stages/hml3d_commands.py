@@ -74,6 +74,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     from stages.export.hml3d import write_hml3d
 
     ws = Workspace.open(args.workspace)
+    if args.layout == "dsag-h5":
+        return _export_dsag_h5(ws, args)
     clips, mean, std, splits = export_clips(ws)
     unsplit = len(clips) - sum(len(v) for v in splits.values())
     try:
@@ -84,6 +86,17 @@ def cmd_export(args: argparse.Namespace) -> int:
     if unsplit:
         print(f"warning: {unsplit} clip(s) have no split (configure [sources.hml_splits_files]); "
               f"they are in no split file")
+    return 0
+
+
+def _export_dsag_h5(ws, args: argparse.Namespace) -> int:
+    from stages.export.dsag_h5 import dsag_outputs, write_dsag_h5
+
+    try:
+        summary = write_dsag_h5(Path(args.out), dsag_outputs(ws, args.dag or "ntu_xpose"), overwrite=args.overwrite)
+    except (FileExistsError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    print(f"{args.out}: train={summary['train']} test={summary['test']} keys={summary['keys']}")
     return 0
 
 
@@ -113,8 +126,10 @@ def register(sub: Any) -> None:
     p.set_defaults(func=cmd_features)
 
     p = sub.add_parser("export", help="write a dataset layout from the workspace's outputs")
-    p.add_argument("layout", choices=["hml3d"], help="hml3d: HumanML3D's new_joints/, new_joint_vecs/, texts/, ...")
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("layout", choices=["hml3d", "dsag-h5"],
+                   help="hml3d: HumanML3D's new_joints/, new_joint_vecs/, texts/, ...; dsag-h5: DSAG's training h5 file")
+    p.add_argument("--out", required=True, metavar="DIR_OR_FILE")
+    p.add_argument("--dag", choices=["ntu_xpose", "humanact12_xpose"], help="dsag-h5: which Xpose DAG (default ntu_xpose)")
     p.add_argument("--overwrite", action="store_true", help="replace a previous export in DIR")
     p.set_defaults(func=cmd_export)
 

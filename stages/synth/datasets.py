@@ -16,6 +16,8 @@ import numpy as np
 from stages.synth import motion as mo
 
 SOURCES = ("humanact12", "uestc", "ntu", "amass", "babel", "humanml3d", "h36m")
+# Written only when asked for: ExPose outputs + Kinect files + videos for the Xpose DAGs (own folder).
+EXTRA_SOURCES = ("xpose",)
 # Sources written over another's clips: BABEL annotates AMASS; HumanML3D indexes AMASS + HumanAct12.
 NEEDS = {"babel": ("amass",), "humanml3d": ("amass", "humanact12")}
 
@@ -95,9 +97,9 @@ def synth_uestc(root: Path, n_clips: int, seed: int) -> dict[str, Any]:
 def synthesize(out: Path, sources: list[str], n_clips: int, seed: int, quirks: bool = False) -> dict[str, Any]:
     """Write every requested source under ``out`` (plus the sources they annotate, see
     :data:`NEEDS`); returns what was written, per source."""
-    unknown = [s for s in sources if s not in SOURCES]
+    unknown = [s for s in sources if s not in SOURCES + EXTRA_SOURCES]
     if unknown:
-        raise ValueError(f"unknown source(s) {', '.join(unknown)} (choose from {', '.join(SOURCES)})")
+        raise ValueError(f"unknown source(s) {', '.join(unknown)} (choose from {', '.join(SOURCES + EXTRA_SOURCES)})")
     wanted = set(sources)
     for source in sources:
         wanted.update(NEEDS.get(source, ()))
@@ -130,6 +132,10 @@ def synthesize(out: Path, sources: list[str], n_clips: int, seed: int, quirks: b
             from stages.synth.h36m_writer import synth_h36m
 
             written[source] = synth_h36m(out, n_clips, source_seed)
+    if "xpose" in wanted:
+        from stages.synth.xpose_dataset import synth_xpose
+
+        written["xpose"] = synth_xpose(out / "xpose", n_clips, seed * 1000 + len(SOURCES), quirks=quirks)
     return written
 
 

@@ -1,0 +1,1 @@
+"""DSAG ExPose refinement: temporal smoothing and finger single-axis refinement (docs/xpose.md)."""
