@@ -158,7 +158,7 @@ def test_dsag_h5_has_the_keys_pose_py_reads(built, tmp_path):
         for prefix in ("", "test_"):
             assert f[f"{prefix}pose"].shape[1:] == (64, 2, 52, 3, 3)
             assert f[f"{prefix}mean_pose"].shape[1:] == (2, 52, 3)
-        assert f["test_x"].shape[0] > 0  # synthetic setup S001 is odd: the cross-setup test split
+        assert f["x"].shape[0] > 0 and f["test_x"].shape[0] > 0  # synthetic S002 trains, S001 tests
         assert "position0" in f.attrs["label_space"]
     assert n == len(Workspace.open(ws).read_outputs("ntu_xpose_dsag"))
     again = mp("-C", str(ws), "export", "dsag-h5", "--out", str(tmp_path / "x.h5"), check=False)
@@ -206,3 +206,19 @@ def test_humanact12_xpose_dag(raw, tmp_path):
     d = dsag[sorted(dsag)[0]]
     assert not d["mask"][:, 1].any() and d["meta"]["dataset"] == "humanact12"
     assert d["meta"]["label_space"]["space"] == "coarse0"
+
+
+def test_rest_skeletons_come_from_an_smplx_model_and_the_persons_betas(raw, tmp_path):
+    from synthetic_body_model import write_synthetic_model
+
+    from stages.body_models import default_rest_joints
+
+    ws = workspace(raw, tmp_path / "smplx", NTU_TOML + "[sources.body_models]\npath = \"models\"\n")
+    write_synthetic_model(ws / "models", "smplx", num_betas=10)
+    mp("-C", str(ws), "run", check=False)
+    dsag = Workspace.open(ws).read_outputs("ntu_xpose_dsag")
+    rec = dsag[sorted(dsag)[0]]
+    assert "SMPL-X model rest joints" in rec["meta"]["rest"]
+    assert not np.allclose(rec["mean_pose"][0], default_rest_joints("smplh52"), atol=1e-3)
+    two = [dsag[c] for c in dsag if dsag[c]["meta"]["two_person"]]
+    assert two and not np.allclose(two[0]["mean_pose"][0], two[0]["mean_pose"][1])  # per-person betas

@@ -186,7 +186,8 @@ def _plan(n_clips: int, rng: np.random.Generator) -> list[dict[str, Any]]:
         action = _ACTIONS[i % len(_ACTIONS)]
         camera, rep = _VIEWS[i % len(_VIEWS)]
         a = TWO_PERSON_ACTION if action == "approach_handshake" else SINGLE_ACTION[action]
-        name = f"S{1 + (i // 106) % 32:03d}C{camera:03d}P{1 + i % 106:03d}R{rep:03d}A{a:03d}"
+        setup = 1 + (i // 4) % 2  # S001 (cross-setup test) and S002 (train), four samples each in turn
+        name = f"S{setup:03d}C{camera:03d}P{1 + i % 106:03d}R{rep:03d}A{a:03d}"
         plan.append({"sample": name, "action": action, "ntu_action": a, "view": [camera, rep],
                      "front": (camera, rep) in FRONT_VIEWS, "frames": int(rng.integers(40, 81)),
                      "seed": int(rng.integers(2**31))})
