@@ -15,6 +15,21 @@ class InputError(MotionpipeError):
     """A file given on the command line cannot be read; the message names it and why."""
 
 
+def load_npy(path: Path) -> Any:
+    """One ``.npy`` array given on the command line (no pickles); ``InputError`` naming the file."""
+    import numpy as np
+
+    if not Path(path).exists():
+        raise InputError(f"{path}: no such file")
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable .npy file ({exc})") from None
+    if not isinstance(arr, np.ndarray):
+        raise InputError(f"{path}: expected one .npy array, got an archive")
+    return arr
+
+
 def _needs_index(path: Path, index: int | None, count: int) -> int:
     if index is None:
         raise InputError(f"{path}: holds {count} clips; pass --index N (0..{count - 1})")

@@ -7,19 +7,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from stages.commands import InputError
-
-
-def _load_array(path: Path) -> Any:
-    import numpy as np
-
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable .npy file ({exc})") from None
-    if not isinstance(arr, np.ndarray):
-        raise InputError(f"{path}: expected one .npy array, got an archive")
-    return arr
+from stages.commands import InputError, load_npy
 
 
 def cmd_features(args: argparse.Namespace) -> int:
@@ -30,7 +18,7 @@ def cmd_features(args: argparse.Namespace) -> int:
     path, out = Path(args.input), Path(args.output)
     if not path.exists():
         raise InputError(f"{path}: no such file")
-    arr = _load_array(path)
+    arr = load_npy(path)
     try:
         if args.kind == "hml263":
             if arr.ndim != 3 or arr.shape[1:] != (22, 3):

@@ -238,7 +238,7 @@ def _num(value: Any) -> float | None:
 class HumanAct12SequenceParams:
     stride: int = 4  # frame-id step of the ExPose frames (the extraction stride, as for NTU)
     length: int = 64
-    label_space: Literal["coarse0", "fine"] = "coarse0"
+    label_space: Literal["coarse0", "fine0"] = "coarse0"
 
 
 def humanact12_sequence(expose: dict, joints: dict | None, model: dict, params: HumanAct12SequenceParams,
@@ -265,21 +265,23 @@ def humanact12_sequence(expose: dict, joints: dict | None, model: dict, params: 
     root[:, 0] = np.asarray(traj["root"]).reshape(len(ids), 3)
     wrists = np.zeros((len(ids), 2, 2, 3))
     wrists[:, 0] = np.asarray(traj["wrists"]).reshape(len(ids), 2, 3)
-    label = next((lab for lab in clip.labels if lab["space"].startswith("humanact12")), None)
-    fine = int(clip.source_meta.get("action_code", 0) or 0) if label is None else None
+    # HumanAct12 has no official split (Mathux/ACTOR#11; models_dsag_umcvae.md §7): all train.
     meta = {"sample": clip_id, "dataset": "humanact12", "split": "train", "labels": clip.labels,
             "label": _humanact12_label(clip, params.label_space), "label_space": {
                 "dataset": "humanact12", "space": params.label_space}, "frame": "expose_camera",
             "stride": params.stride, "rest": rest_note, "two_person": False, "persons": 1,
-            "expose_layout": sample.layout, "sources": sample.source_files, "fine_code": fine}
+            "expose_layout": sample.layout, "sources": sample.source_files}
     return {clip_id: _finish_sequence(sample.rotations, present, root, wrists, rest, ids, params.length, meta)}
 
 
 def _humanact12_label(clip, space: str) -> int:
+    """``coarse0``: the 12 coarse classes, 0-based; ``fine0``: the 34 fine codes in sorted order,
+    0-based (``stages.readers.humanact12``)."""
+    from stages.readers.humanact12 import COARSE_SPACE, FINE_SPACE
+
+    want = COARSE_SPACE if space == "coarse0" else FINE_SPACE
     for lab in clip.labels:
-        if space == "coarse0" and lab["space"] == "humanact12_coarse":
-            return int(lab["id"]) - 1 if int(lab["id"]) >= 1 else int(lab["id"])
-        if space == "fine" and lab["space"] == "humanact12_fine":
+        if lab["space"] == want:
             return int(lab["id"])
     raise ValueError(f"{clip.clip_id}: no {space} HumanAct12 label in the clip record "
                      f"(labels: {[lab['space'] for lab in clip.labels]})")

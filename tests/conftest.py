@@ -113,3 +113,11 @@ def make_toy(tmp_path: Path):
         return ToyWorkspace(tmp_path / name, n_clips)
 
     return make
+
+
+def motionpipe(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    """``python -m pipeline ARGS`` from the repository root; raises with its output when it fails."""
+    out = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, cwd=REPO)
+    if check and out.returncode != 0:
+        raise AssertionError(f"motionpipe {' '.join(args)}: {out.returncode}\n{out.stdout}\n{out.stderr}")
+    return out

@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import motionpipe
 
 from pipeline.stage import GLOBAL_UNIT
 from pipeline.workspace import Workspace
@@ -20,11 +18,7 @@ SOURCES = {"amass": "raw/amass", "humanact12": "raw/humanact12", "hml_index": "r
            "hml_texts": "raw/humanml3d", "hml_splits_files": "raw/humanml3d"}
 
 
-def mp(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    out = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, cwd=REPO)
-    if check and out.returncode != 0:
-        raise AssertionError(f"motionpipe {' '.join(args)}: {out.returncode}\n{out.stdout}\n{out.stderr}")
-    return out
+mp = motionpipe
 
 
 @pytest.fixture(scope="module")

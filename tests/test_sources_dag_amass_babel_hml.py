@@ -7,12 +7,11 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import motionpipe
 
 SOURCES = {"humanact12": "raw/humanact12", "amass": "raw/amass", "babel": "raw/babel/babel_v1.0_release",
            "babel_labels": "raw/babel", "hml_index": "raw/humanml3d", "hml_texts": "raw/humanml3d",
@@ -20,11 +19,7 @@ SOURCES = {"humanact12": "raw/humanact12", "amass": "raw/amass", "babel": "raw/b
            "h36m_videopose3d": "raw/h36m"}
 
 
-def mp(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    out = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, cwd=REPO)
-    if check and out.returncode != 0:
-        raise AssertionError(f"motionpipe {' '.join(args)}: {out.returncode}\n{out.stdout}\n{out.stderr}")
-    return out
+mp = motionpipe
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,11 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import motionpipe
 
 from pipeline.workspace import Workspace
 
@@ -38,11 +37,7 @@ path = "raw/xpose/expose_humanact12"
 """
 
 
-def mp(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    out = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, cwd=REPO)
-    if check and out.returncode != 0:
-        raise AssertionError(f"motionpipe {' '.join(args)}: {out.returncode}\n{out.stdout}\n{out.stderr}")
-    return out
+mp = motionpipe
 
 
 @pytest.fixture(scope="module")
@@ -206,6 +201,8 @@ def test_humanact12_xpose_dag(raw, tmp_path):
     d = dsag[sorted(dsag)[0]]
     assert not d["mask"][:, 1].any() and d["meta"]["dataset"] == "humanact12"
     assert d["meta"]["label_space"]["space"] == "coarse0"
+    coarse = next(lab for lab in d["meta"]["labels"] if lab["space"] == "humanact12_coarse")
+    assert d["meta"]["label"] == coarse["id"] and 0 <= d["meta"]["label"] < 12
 
 
 def test_rest_skeletons_come_from_an_smplx_model_and_the_persons_betas(raw, tmp_path):

@@ -12,23 +12,14 @@ import os
 from pathlib import Path
 from typing import Any
 
-from stages.commands import InputError
+from stages.commands import InputError, load_npy
 
 SMOOTH_MODES = ("released", "paper", "closed", "fidelity")
 FINGER_MODES = ("released", "paper", "closed")
 
 
 def _load_rotations(path: Path) -> Any:
-    import numpy as np
-
-    if not path.exists():
-        raise InputError(f"{path}: no such file")
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable .npy file ({exc})") from None
-    if not isinstance(arr, np.ndarray):
-        raise InputError(f"{path}: expected one .npy array, got an archive")
+    arr = load_npy(path)
     if arr.ndim != 5 or arr.shape[2:] != (52, 3, 3) or arr.dtype.kind != "f":
         raise InputError(f"{path}: expected float rotation matrices (N, T, 52, 3, 3), "
                          f"got {arr.dtype} {arr.shape}")
@@ -42,14 +33,9 @@ def _load_valid(path: str | None, shape: tuple[int, int]) -> Any:
     if path is None:
         return np.ones(shape, dtype=bool)
     p = Path(path)
-    if not p.exists():
-        raise InputError(f"{p}: no such file")
-    try:
-        lengths = np.load(p, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{p}: not a readable .npy file ({exc})") from None
+    lengths = load_npy(p)
     N, T = shape
-    if not isinstance(lengths, np.ndarray) or lengths.shape != (N,) or lengths.dtype.kind not in "iu":
+    if lengths.shape != (N,) or lengths.dtype.kind not in "iu":
         raise InputError(f"{p}: expected integer lengths of shape ({N},), got "
                          f"{getattr(lengths, 'dtype', '?')} {getattr(lengths, 'shape', '?')}")
     if len(lengths) and (lengths.min() < 0 or lengths.max() > T):
