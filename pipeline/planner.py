@@ -303,7 +303,10 @@ class Planner:
             port_digests: dict[str, str | None] = {}
             for port, inp in stage.inputs.items():
                 up = avail[inp.ref]
-                have = [c for c in members if c in (up.files if up.is_source else up.digests)]
+                if not up.is_source and GLOBAL_UNIT in up.digests:  # a global upstream: its one output
+                    have = [GLOBAL_UNIT]
+                else:
+                    have = [c for c in members if c in (up.files if up.is_source else up.digests)]
                 refs = [(c, up.ref(c)) for c in have]
                 plan.inputs[port] = ("clips", refs)
                 plan.lineage.extend((port, c, inp.ref, r[-1]) for c, r in refs)

@@ -330,7 +330,7 @@ def smoothed(sequence: dict, batches: dict, params: SmoothParams, clip_id: str) 
         if entry is None:
             raise ValueError("released smoothing needs the release's batches: set [params.<dag>_xpose_batches] "
                              "batch_size = 100")
-        kwargs["batch_size"] = int(entry[1])
+        kwargs["part_of_batch"] = int(entry[1])  # the N of the release's batch mean
         R = np.where(valid[..., None, None, None], R, 0.0).astype(np.float32)  # the release pads with zeros
     result = smooth(R, valid, **kwargs)
     out = dict(sequence)

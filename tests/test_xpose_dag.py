@@ -219,3 +219,29 @@ def test_rest_skeletons_come_from_an_smplx_model_and_the_persons_betas(raw, tmp_
     assert not np.allclose(rec["mean_pose"][0], default_rest_joints("smplh52"), atol=1e-3)
     two = [dsag[c] for c in dsag if dsag[c]["meta"]["two_person"]]
     assert two and not np.allclose(two[0]["mean_pose"][0], two[0]["mean_pose"][1])  # per-person betas
+
+
+def test_released_modes_run_per_clip_exactly_as_one_batch(raw, tmp_path):
+    """With a step the release survives (lr 0.5 over the batch of kept samples), released smoothing
+    and batch-scope released fingers through the DAG equal the functions on the whole batch."""
+    from stages.xpose.fingers import refine_fingers
+    from stages.xpose.smoothing import smooth
+
+    ws = workspace(raw, tmp_path / "released_ok", NTU_TOML + "[params.ntu_xpose_batches]\nbatch_size = 100\n"
+                   "[params.ntu_xpose_smoothed]\nmode = \"released\"\nlr = 0.5\n"
+                   "[params.ntu_xpose_finger_axes]\nmode = \"released\"\nscope = \"batch\"\n")
+    mp("-C", str(ws), "run", check=False)
+    w = Workspace.open(ws)
+    seqs, smoothed, refined = (w.read_outputs(f"ntu_xpose_{s}") for s in ("sequence", "smoothed", "refined"))
+    clips = sorted(seqs)
+    assert clips and sorted(refined) == clips
+    # Person slot 0 of every sample is one release batch of len(clips) sequences.
+    R = np.stack([seqs[c]["rotations"][:, 0] for c in clips])
+    V = np.stack([seqs[c]["valid"][:, 0] for c in clips])
+    R = np.where(V[..., None, None, None], R, 0.0).astype(np.float32)
+    whole = smooth(R, mode="released", lr=0.5).rotmats
+    for i, c in enumerate(clips):
+        np.testing.assert_array_equal(smoothed[c]["rotations"][:, 0], whole[i])
+    fingers = refine_fingers(whole, V, mode="released", scope="batch")
+    for i, c in enumerate(clips):
+        np.testing.assert_allclose(refined[c]["rotations"][:, 0], fingers.rotmats[i], atol=2e-6)

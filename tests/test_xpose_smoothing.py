@@ -220,3 +220,17 @@ def test_input_errors():
         sm.smooth(R, mode="closed")
     with pytest.raises(ValueError, match="unknown smoothing mode"):
         sm.smooth(noisy_rotations(1, 3), mode="gaussian")
+
+
+def test_released_one_clip_at_a_time_with_the_batch_size_equals_the_whole_batch():
+    """What the pipeline's per-clip stage does: each clip's persons smoothed with the batch's N."""
+    rng = np.random.default_rng(5)
+    from schemas.rotations import axis_angle_to_matrix
+
+    R = axis_angle_to_matrix(rng.normal(scale=0.2, size=(50, 20, 52, 3))).astype(np.float32)
+    whole = sm.smooth(R, mode="released").rotmats
+    for i in (0, 17, 49):
+        part = sm.smooth(R[i:i + 1], mode="released", part_of_batch=50).rotmats
+        np.testing.assert_array_equal(part[0], whole[i])
+    with pytest.raises(ValueError, match="diverges"):
+        sm.smooth(R[:2], mode="released", part_of_batch=37)

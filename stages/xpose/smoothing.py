@@ -158,10 +158,18 @@ def _laplacian(mask: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 
 def smooth_released(R, *, iterations: int = 100, lr: float = 10.0, lambda_body: float = 1.0,
-                    lambda_hand: float = 0.1, batch_size: int | None = None) -> np.ndarray:
-    """The release's smoothing loop, float32, all frames, batches of ``batch_size`` (default: all)."""
+                    lambda_hand: float = 0.1, batch_size: int | None = None,
+                    part_of_batch: int | None = None) -> np.ndarray:
+    """The release's smoothing loop, float32, all frames, batches of ``batch_size`` (default: all).
+
+    ``part_of_batch``: ``R`` is part of one release batch of that many sequences (a pipeline stage
+    smooths one clip at a time; sequences interact only through the N of the batch mean)."""
     R, _ = check_rotations(R)
     N = len(R)
+    if part_of_batch is not None:
+        if part_of_batch < N:
+            raise ValueError(f"part_of_batch={part_of_batch} is smaller than the {N} sequences given")
+        return _released_loop(R, [(0, N, int(part_of_batch))], iterations, lr, lambda_body, lambda_hand)
     if N == 0:
         raise ValueError("released smoothing of an empty batch: the released code crashes there "
                          "(NaN losses from the mean over 0 sequences, then a reshape error in "
@@ -169,9 +177,14 @@ def smooth_released(R, *, iterations: int = 100, lr: float = 10.0, lambda_body: 
     batch = N if batch_size is None else int(batch_size)
     if batch < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-    starts = range(0, N, batch)
-    for start in starts:                              # refuse before computing anything
-        n = min(batch, N - start)
+    chunks = [(start, min(batch, N - start), min(batch, N - start)) for start in range(0, N, batch)]
+    return _released_loop(R, chunks, iterations, lr, lambda_body, lambda_hand)
+
+
+def _released_loop(R: np.ndarray, chunks: list[tuple[int, int, int]], iterations: int, lr: float,
+                   lambda_body: float, lambda_hand: float) -> np.ndarray:
+    """The release's loop over ``chunks`` of (first sequence, sequences, N of the batch mean)."""
+    for start, _, n in chunks:                        # refuse before computing anything
         a_body, a_hand = effective_steps(lr, lambda_body, lambda_hand, n)
         if max(a_body, a_hand) > MAX_STABLE_STEP:
             lam = max(lambda_body, lambda_hand)
@@ -181,11 +194,10 @@ def smooth_released(R, *, iterations: int = 100, lr: float = 10.0, lambda_body: 
                 f"exceeds {MAX_STABLE_STEP} (stable only for N >= {math.ceil(4 * lr * lam)}); the released "
                 f"code amplifies noise without bound here. Use mode='paper' or 'closed' (batch-independent)")
     x = np.array(R, dtype=np.float32).reshape(*R.shape[:3], 9)
-    for start in starts:
-        n = min(batch, N - start)
+    for start, count, n in chunks:
         a_body, a_hand = effective_steps(lr, lambda_body, lambda_hand, n)
         a = _joint_steps(a_body, a_hand).astype(np.float32)[None, None, :, None]
-        xb = x[start:start + n]
+        xb = x[start:start + count]
         for _ in range(iterations):                   # x <- x - a L x, L the free-end Laplacian
             d = xb[:, 1:] - xb[:, :-1]
             grad = np.zeros_like(xb)
@@ -438,11 +450,13 @@ def _project_valid(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 def smooth(R, valid=None, *, mode: str = "paper", iterations: int = 100, lr: float = 10.0,
            lambda_body: float = 1.0, lambda_hand: float = 0.1, batch_size: int | None = None,
-           fidelity: float = DEFAULT_FIDELITY, orthonormalise: bool = True) -> SmoothResult:
+           fidelity: float = DEFAULT_FIDELITY, orthonormalise: bool = True,
+           part_of_batch: int | None = None) -> SmoothResult:
     """Smooth ``R`` ``(N, T, 52, 3, 3)`` over time in one of :data:`MODES` (see the module docstring).
 
     ``valid`` is ignored by ``released`` (the release has no mask), and so are ``orthonormalise`` and
-    ``fidelity``; ``batch_size`` applies to ``released`` only (default: all sequences in one batch).
+    ``fidelity``; ``batch_size`` applies to ``released`` only (default: all sequences in one batch),
+    and so does ``part_of_batch`` (``R`` is part of one release batch of that many sequences).
     """
     if mode not in MODES:
         raise ValueError(f"unknown smoothing mode {mode!r}; expected one of {', '.join(MODES)}")
@@ -456,9 +470,10 @@ def smooth(R, valid=None, *, mode: str = "paper", iterations: int = 100, lr: flo
                   "lambda_hand": lambda_hand, "sequences": len(R), "frames": int(R.shape[1])}
     if mode == "released":
         batch = len(R) if batch_size is None else int(batch_size)
-        out = smooth_released(R, batch_size=batch, **hyper)
+        out = smooth_released(R, batch_size=batch, part_of_batch=part_of_batch, **hyper)
         valid = np.ones_like(valid)
-        sizes = [min(batch, len(R) - s) for s in range(0, len(R), batch)]
+        sizes = ([int(part_of_batch)] if part_of_batch is not None else
+                 [min(batch, len(R) - s) for s in range(0, len(R), batch)])
         meta.update(batch_size=batch, batches=sizes,
                     steps=[dict(zip(("body", "hand"), effective_steps(lr, lambda_body, lambda_hand, n)))
                            for n in sizes],
