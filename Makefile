@@ -29,6 +29,7 @@ bench: $(STAMP)
 	$(PY) bench/bench_plan_noop.py
 	$(PY) bench/bench_executor_overhead.py
 	$(PY) bench/bench_hml263.py --quick
+	$(PY) bench/bench_xpose.py --clips 200
 
 clean:
 	rm -rf $(VENV) build .pytest_cache

@@ -75,7 +75,7 @@ def _expose_h5_samples(h5: SourceFile) -> dict:
     return {name: s.to_record() for name, s in sorted(read_expose_h5(h5.path, rel=h5.rel).items())}
 
 
-def _one_of(npz: dict | None, h5: dict | None, clip_id: str) -> dict:
+def _one_of(npz: dict | None, h5: dict | None) -> dict:
     if npz is not None and h5 is not None:
         notice("ExPose outputs both as npz files and in an h5 file; the npz files are used")
     return npz if npz is not None else h5
@@ -137,7 +137,7 @@ def _expose_joints_cam(rotations: np.ndarray, rest: np.ndarray, pelvis_cam: np.n
     """SMPL-X joints (F, 2, 52, 3) in the ExPose camera frame (for the facing rule)."""
     from stages.xpose.layout import local_joints
 
-    x = local_joints(np.nan_to_num(rotations, nan=0.0) + 0.0, rest).astype(np.float64)
+    x = local_joints(np.nan_to_num(rotations, nan=0.0), rest).astype(np.float64)  # absent slots: masked later
     pelvis = np.where(np.isfinite(pelvis_cam), pelvis_cam, 0.0)
     return x - x[:, :, :1] + pelvis[:, :, None, :]
 
@@ -164,9 +164,8 @@ def ntu_sequence(expose: dict, kinect: dict | None, model: dict, params: Sequenc
     from stages.readers.ntu_naming import parse_ntu_name
     from stages.xpose import layout, pairing, selection, trajectory
 
-    why = selection.keep_reason(clip_id, params.classes, params.views)
-    if why is not None:
-        return {}
+    if selection.keep_reason(clip_id, params.classes, params.views) is not None:
+        return {}  # filtered out by class or view: no output, no error
     sample = ExposeSample.from_record(expose)
     _check_sample(sample, clip_id, params.stride)
     if kinect is None:
@@ -228,10 +227,6 @@ def ntu_sequence(expose: dict, kinect: dict | None, model: dict, params: Sequenc
             "expose_layout": sample.layout, "sources": sample.source_files}
     return {clip_id: _finish_sequence(layout.expose_root_to_kinect(rot), present, root, wrists, rest,
                                       ids, params.length, meta)}
-
-
-def _num(value: Any) -> float | None:
-    return None if value is None or not np.isfinite(value) else round(float(value), 6)
 
 
 @dataclass(frozen=True)
