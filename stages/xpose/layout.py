@@ -20,7 +20,9 @@ from typing import Any
 
 import numpy as np
 
-EXPOSE_TO_KINECT = np.diag([-1.0, -1.0, 1.0])
+from stages.readers.expose import KINECT_TO_EXPOSE  # one definition of the two frames
+
+EXPOSE_TO_KINECT = KINECT_TO_EXPOSE.T
 SMPLX_DROP = (22, 23, 24)  # jaw, left eye, right eye
 _KEEP_55 = tuple(j for j in range(55) if j not in SMPLX_DROP)
 WRISTS = (21, 20)  # DSAG's wrist order: right, left (§2.1)
