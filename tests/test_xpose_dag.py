@@ -203,6 +203,10 @@ def test_humanact12_xpose_dag(raw, tmp_path):
     assert d["meta"]["label_space"]["space"] == "coarse0"
     coarse = next(lab for lab in d["meta"]["labels"] if lab["space"] == "humanact12_coarse")
     assert d["meta"]["label"] == coarse["id"] and 0 <= d["meta"]["label"] < 12
+    again = workspace(raw, tmp_path / "ha12_again", HA12_TOML)
+    mp("-C", str(again), "run")
+    for stage in ("ha12_xpose_sequence", "ha12_xpose_refined", "ha12_xpose_dsag", "ha12_xpose_actor"):
+        assert w.read_outputs(stage).digests == Workspace.open(again).read_outputs(stage).digests, stage
 
 
 def test_rest_skeletons_come_from_an_smplx_model_and_the_persons_betas(raw, tmp_path):
