@@ -218,6 +218,15 @@ class Manifest:
         """unit -> key of the stage's heads with status ok."""
         return self._pairs("heads", "unit", "key", "stage=? AND status='ok'", (stage,))
 
+    def artifact_sizes(self, digests: list[str]) -> dict[str, int]:
+        """digest -> stored bytes, for the digests the manifest knows."""
+        found: dict[str, int] = {}
+        for i in range(0, len(digests), 900):
+            chunk = digests[i:i + 900]
+            marks = ",".join("?" * len(chunk))
+            found.update(self.db.execute(f"SELECT digest, nbytes FROM artifacts WHERE digest IN ({marks})", chunk))
+        return found
+
     def outputs(self, stage: str) -> dict[str, str]:
         """clip -> digest of the stage's current outputs."""
         return self._pairs("outputs", "clip", "digest", "stage=?", (stage,))

@@ -13,8 +13,10 @@ import contextlib
 import fnmatch
 import gc
 import hashlib
+import inspect
+import os
 from dataclasses import dataclass, field
-from typing import Any, Iterator
+from typing import Any, Iterator, Mapping
 
 from .cas import BlobStore
 from .codedigest import changed_files
@@ -281,6 +283,19 @@ class Planner:
             digests[clip] = port_digests
         return units, digests
 
+    def _group(self, stage: Stage, params: Any, prim: Availability, clips: list[str]) -> Mapping[str, list[str]]:
+        """``group_by(clips, params)``, or ``group_by(clips, params, sizes)`` when it takes the stored
+        byte size of each clip's input (sources: the file size; a clip not built yet: 0)."""
+        assert stage.group_by is not None
+        if "sizes" not in inspect.signature(stage.group_by).parameters:
+            return stage.group_by(clips, params)
+        if prim.is_source:
+            sizes = {c: os.path.getsize(prim.files[c].path) for c in clips}
+        else:
+            known = self.manifest.artifact_sizes([prim.digests[c] for c in clips])
+            sizes = {c: known.get(prim.digests[c], 0) for c in clips}
+        return stage.group_by(clips, params, sizes=sizes)
+
     def _set_units(self, stage: Stage, params: Any, avail: dict[str, Availability]) -> tuple[list[UnitPlan], dict[str, dict[str, str | None]]]:
         """Units of global and group stages: each sees a set of clips per port."""
         primary = next(iter(stage.inputs))
@@ -290,7 +305,7 @@ class Planner:
             groups = {GLOBAL_UNIT: clips}
         else:
             assert stage.group_by is not None
-            groups = {str(g): sorted(m) for g, m in stage.group_by(clips, params).items()}
+            groups = {str(g): sorted(m) for g, m in self._group(stage, params, prim, clips).items()}
             known = set(clips)
             for g, members in groups.items():
                 stray = [m for m in members if m not in known]

@@ -11,7 +11,8 @@ Granularity:
   (the first port's clips define the units; when every port is optional, the union does).
   With ``expand=True`` it returns ``{child_clip_id: value}`` (1 -> N, e.g. a clip and its mirror).
 * ``global``: called once with every clip of each port, as a sorted lazy mapping (N -> 1).
-* ``group``:  ``group_by(sorted_clip_ids, params)`` returns ``{group_id: [clip ids]}`` and the
+* ``group``:  ``group_by(sorted_clip_ids, params)`` (or ``group_by(ids, params, sizes)``, with
+  ``sizes`` the stored bytes of each clip's input) returns ``{group_id: [clip ids]}`` and the
   function is called once per group with that group's clips (N -> M, e.g. shards).
 
 A port with ``broadcast=True`` feeds the single output of a global stage to every call.

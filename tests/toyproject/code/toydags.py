@@ -23,6 +23,7 @@ from toystages.union import either, pick  # noqa: E402
 union_dag = Dag("union", sources=[Source("raw", pattern="*.txt"), Source("more", pattern="*.txt", optional=True)],
                 stages=[either, pick])
 
-from toystages.regroup import gather, per_group, stamped  # noqa: E402
+from toystages.regroup import gather, per_group, sized, stamped  # noqa: E402
 
-regroup_dag = Dag("regroup", sources=[Source("raw", pattern="*.txt")], stages=[parse, gather, per_group, stamped])
+regroup_dag = Dag("regroup", sources=[Source("raw", pattern="*.txt")],
+                  stages=[parse, gather, per_group, stamped, sized])

@@ -31,3 +31,14 @@ def stamped(values):
     import os
 
     return values + float(os.environ.get("TOY_STAMP", "0"))
+
+
+def by_bytes(clip_ids, params, sizes):
+    """One group named after the total stored bytes of its inputs (sizes come from the engine)."""
+    return {f"all-{sum(sizes[c] for c in clip_ids)}": list(clip_ids)}
+
+
+@stage(name="sized", version="1", inputs={"values": Input("parse")}, output=VECTOR, granularity="group",
+       group_by=by_bytes)
+def sized(values, group_id):
+    return np.array([float(len(values))])
