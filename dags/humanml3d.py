@@ -7,12 +7,18 @@ sources -> ``amass_clips`` / ``humanact12_clip`` -> ``hml_pose_data`` -> ``hml_c
 export hml3d --out DIR`` writes the HumanML3D folder layout from these outputs.
 """
 
+from dags import views
+from dags.sources import text_id
 from pipeline import Dag, Source
 from stages import amass_babel as ab
 from stages import humanml3d_features as feat
 from stages import humanml3d_joints as hml
 from stages import sources as s
-from dags.sources import text_id
+from stages.declare import bind
+from stages.shard_stages import view_stages
+
+_shards = view_stages(__name__, views.HML263)
+bind(globals(), _shards)
 
 dag = Dag(
     "humanml3d",
@@ -27,6 +33,6 @@ dag = Dag(
     stages=[s.humanact12_clip, ab.amass_body_models, ab.amass_clips,
             hml.hml_index_rows, hml.hml_row, hml.hml_rows_by_source, hml.hml_splits, hml.hml_pose_data,
             hml.hml_crops, hml.hml_mirror, hml.hml_texts_of_original, hml.humanml3d_joints,
-            feat.hml_features, feat.hml_stats, feat.hml_stats_t2m],
+            feat.hml_features, feat.hml_stats, feat.hml_stats_t2m, *_shards],
     description="HumanML3D from AMASS + HumanAct12: crops, mirrors, 263-dim features, Mean/Std",
 )

@@ -11,9 +11,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from dags import views
 from pipeline import Dag, Input, Source
 from stages import sources as s
 from stages import xpose_stages as xs
+from stages.declare import bind, declare
+from stages.shard_stages import view_stages
 
 
 @dataclass(frozen=True)
@@ -23,18 +26,21 @@ class SmplxModelParams:
     num_betas: int = 10
 
 
-xpose_body_model = xs.declare(__name__, s.body_model.func, "xpose_body_model", version="1",
+xpose_body_model = declare(__name__, s.body_model.func, "xpose_body_model", version="1",
                               inputs={"files": Input("body_models")}, params=SmplxModelParams, output=s.BODY_MODEL,
                               granularity="global")
 
 _expose, _expose_name = xs.expose_source_stages(__name__, "ntu", "expose", "expose_h5")
-ntu_xpose_sequence = xs.declare(
+ntu_xpose_sequence = declare(
     __name__, xs.ntu_sequence, "ntu_xpose_sequence", version="1",
     inputs={"expose": Input(_expose_name), "kinect": Input("ntu_clip", optional=True),
             "model": Input("xpose_body_model", broadcast=True)},
     params=xs.SequenceParams, output=xs.XPOSE_SEQUENCE, expand=True)
 _tail = xs.refinement_stages(__name__, "ntu", "ntu_xpose_sequence")
-xs.bind(globals(), _expose + _tail)
+bind(globals(), _expose + _tail)
+
+_shards = view_stages(__name__, views.DSAG)
+bind(globals(), _shards)
 
 dag = Dag(
     "ntu_xpose",
@@ -42,7 +48,7 @@ dag = Dag(
              Source("expose", pattern="*_params.npz", clip_id=xs.detection_id, optional=True),
              Source("expose_h5", pattern="*.h5", optional=True),
              Source("body_models", pattern="*", optional=True)],
-    stages=[s.ntu_clip, xpose_body_model, *_expose, ntu_xpose_sequence, *_tail],
+    stages=[s.ntu_clip, xpose_body_model, *_expose, ntu_xpose_sequence, *_tail, *_shards],
     description="NTU-Xpose: ExPose + Kinect -> smoothed, finger-refined 52-joint DSAG/ACTOR data",
 )
 

@@ -5,17 +5,23 @@ optional: leave its ``[sources.<name>]`` out and its stages have no clips."""
 
 from pathlib import Path
 
+from dags import views
 from pipeline import Dag, Source
 from stages import amass_babel as ab
 from stages import humanml3d_joints as hml
 from stages import sources as s
+from stages.declare import bind
 from stages.mapping import h36m17, h36m_ltd22, humanact12_mapped
+from stages.shard_stages import view_stages
 
 
 def text_id(rel: str) -> str:
     """``texts/000000.txt`` -> ``000000``."""
     return rel.rsplit("/", 1)[-1].rsplit(".", 1)[0]
 
+
+_shards = view_stages(__name__, views.ACTOR)
+bind(globals(), _shards)
 
 dag = Dag(
     "sources",
@@ -44,7 +50,7 @@ dag = Dag(
             ab.babel_clips, ab.babel_label_index, ab.babel_segments,
             s.h36m_expmap_clip, s.h36m_d3_clip, s.h36m_videopose3d_clips, h36m17, h36m_ltd22,
             hml.hml_index_rows, hml.hml_row, hml.hml_rows_by_source, hml.hml_splits, hml.hml_pose_data,
-            hml.hml_crops, hml.hml_mirror, hml.hml_texts_of_original, hml.humanml3d_joints],
+            hml.hml_crops, hml.hml_mirror, hml.hml_texts_of_original, hml.humanml3d_joints, *_shards],
     description="every raw source through its reader into canonical clip records",
 )
 

@@ -269,4 +269,40 @@ def register(sub: Any) -> None:
     from stages.xpose import cli as xpose_cli
 
     xpose_cli.register(sub)
+    _extend_verify(sub)
+
+
+def _extend_verify(sub: Any) -> None:
+    """``motionpipe verify --shards DIR``: also check exported shard sets against their shards.json
+    (the engine's verify stays domain-free; this wraps it)."""
+    verify = sub.choices.get("verify")
+    if verify is None:
+        return
+    verify.add_argument("--shards", action="append", metavar="DIR",
+                        help="also check an exported shard set (sha256, sizes, indexes) against its shards.json; "
+                             "without a workspace only the shard sets are checked")
+    engine_verify = verify.get_default("func")
+
+    def cmd_verify(args: argparse.Namespace) -> int:
+        from pipeline.config import find_config
+
+        rc = 0
+        for folder in args.shards or []:
+            from stages.shards.format import verify_shard_set
+
+            problems = verify_shard_set(Path(folder))
+            for line in problems:
+                print(line)
+            print(f"{folder}: " + ("shard set OK" if not problems else f"{len(problems)} problem(s)"))
+            rc = rc or (1 if problems else 0)
+        try:
+            where = Path(args.workspace) if args.workspace else Path.cwd()
+            find_config(where.parent if where.is_file() else where)
+        except MotionpipeError:
+            if args.shards:
+                return rc
+            raise
+        return engine_verify(args) or rc
+
+    verify.set_defaults(func=cmd_verify)
 

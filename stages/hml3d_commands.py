@@ -64,6 +64,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     ws = Workspace.open(args.workspace)
     if args.layout == "dsag-h5":
         return _export_dsag_h5(ws, args)
+    if args.layout in ("shards", "actor-pkl"):
+        return _export_view(ws, args)
     clips, mean, std, splits = export_clips(ws)
     unsplit = len(clips) - sum(len(v) for v in splits.values())
     try:
@@ -85,6 +87,25 @@ def _export_dsag_h5(ws, args: argparse.Namespace) -> int:
     except (FileExistsError, ValueError) as exc:
         raise InputError(str(exc)) from None
     print(f"{args.out}: train={summary['train']} test={summary['test']} keys={summary['keys']}")
+    return 0
+
+
+def _export_view(ws, args: argparse.Namespace) -> int:
+    from stages.export.shard_set import export_actor_pickle, export_shards
+
+    if not args.view:
+        raise InputError(f"export {args.layout}: --view is required (hml263, actor, dsag, dsag_ha12)")
+    try:
+        if args.layout == "shards":
+            summary = export_shards(ws, args.view, Path(args.out), overwrite=args.overwrite)
+            print(f"{args.out}: " + ", ".join(f"{s}: {n} samples in {summary['splits'][s]} shard(s)"
+                                              for s, n in sorted(summary["samples"].items())))
+        else:
+            summary = export_actor_pickle(ws, args.view, Path(args.out), split=args.split, source=args.source,
+                                          overwrite=args.overwrite)
+            print(f"{args.out}: {summary['clips']} clips")
+    except (FileExistsError, ValueError) as exc:
+        raise InputError(str(exc)) from None
     return 0
 
 
@@ -114,10 +135,14 @@ def register(sub: Any) -> None:
     p.set_defaults(func=cmd_features)
 
     p = sub.add_parser("export", help="write a dataset layout from the workspace's outputs")
-    p.add_argument("layout", choices=["hml3d", "dsag-h5"],
-                   help="hml3d: HumanML3D's new_joints/, new_joint_vecs/, texts/, ...; dsag-h5: DSAG's training h5 file")
+    p.add_argument("layout", choices=["hml3d", "dsag-h5", "shards", "actor-pkl"],
+                   help="hml3d: HumanML3D's new_joints/, new_joint_vecs/, texts/, ...; dsag-h5: DSAG's training "
+                        "h5 file; shards: a view's tar shards + shards.json; actor-pkl: ACTOR's pickle of a view")
     p.add_argument("--out", required=True, metavar="DIR_OR_FILE")
     p.add_argument("--dag", choices=["ntu_xpose", "humanact12_xpose"], help="dsag-h5: which Xpose DAG (default ntu_xpose)")
+    p.add_argument("--view", help="shards, actor-pkl: the dataset view (dags/views.py: hml263, actor, dsag, dsag_ha12)")
+    p.add_argument("--split", help="actor-pkl: one split only")
+    p.add_argument("--source", help="actor-pkl: one source only (e.g. humanact12)")
     p.add_argument("--overwrite", action="store_true", help="replace a previous export in DIR")
     p.set_defaults(func=cmd_export)
 

@@ -9,37 +9,18 @@ in one workspace. docs/xpose.md explains every step and mode.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
-from typing import Any, Callable, Literal
+from typing import Any, Literal
 
 import numpy as np
 
-from pipeline import Input, notice, stage
+from pipeline import Input, notice
 from pipeline.sources import SourceFile
 from schemas.xpose import EXPOSE_SAMPLE, FINGER_AXES, XPOSE_ACTOR, XPOSE_DSAG, XPOSE_JSON, XPOSE_SEQUENCE
+from stages.declare import declare
 from stages.xpose.selection import FRONT_VIEWS
 
 HAND = slice(22, 52)
-
-
-def declare(module: str, func: Callable[..., Any], name: str, **kwargs: Any):
-    """``stage(name=name, ...)(func)`` under ``module.<name>``: workers import stages by reference,
-    so a stage built here for a DAG module is bound to that module's attribute ``name`` (the DAG
-    module must assign it there: :func:`bind`)."""
-    @functools.wraps(func)
-    def call(*args: Any, **kw: Any) -> Any:
-        return func(*args, **kw)
-
-    call.__module__, call.__qualname__, call.__name__ = module, name, name
-    return stage(name=name, **kwargs)(call)
-
-
-def bind(namespace: dict[str, Any], stages: list) -> list:
-    """Put each declared stage in the DAG module's namespace under its name; returns ``stages``."""
-    for st in stages:
-        namespace[st.name] = st
-    return stages
 
 
 # -- ExPose outputs -> samples -------------------------------------------------------------------

@@ -1,0 +1,37 @@
+"""Dataset views: what each training shard set holds (stages/shards/views.py; docs/shards.md).
+
+* ``hml263`` (T2M-GPT, MDM): HumanML3D 263-dim ``motion`` (T, 263) and ``joints`` (T, 22, 3), with
+  captions and tokens; the shipped Mean/Std and T2M-GPT's feat_bias variant as statistics.
+* ``actor`` (UM-CVAE, ACTOR): SMPL rotations as PyTorch3D row-6D, axis-angle ``poses``, translation
+  relative to frame 0, ``joints3d``, label ``y``; HumanAct12Poses and UESTC clips.
+* ``dsag`` / ``dsag_ha12`` (DSAG): the NTU-Xpose / HumanAct12-Xpose DSAG layout.
+"""
+
+from stages.shards import views as v
+
+HML263 = v.View(
+    name="hml263", version="1", description="HumanML3D 263-dim features + joints + captions (T2M-GPT, MDM)",
+    inputs={"features": "hml_features", "joints": "humanml3d_joints"}, build=v.hml263_sample,
+    tensors={"motion": ("float32", (None, 263)), "joints": ("float32", (None, 22, 3))},
+    stats={"mean": ("hml_stats", "mean"), "std": ("hml_stats", "std"),
+           "t2m_mean": ("hml_stats_t2m", "mean"), "t2m_std": ("hml_stats_t2m", "std")})
+
+ACTOR = v.View(
+    name="actor", version="1", description="ACTOR representation: SMPL row-6D rotations, translation, joints, y",
+    inputs={"humanact12": "humanact12_actor_clips", "uestc": "uestc_clips"}, build=v.actor_sample,
+    optional=frozenset({"humanact12", "uestc"}),
+    tensors={"rot6d": ("float32", (None, 24, 6)), "poses": ("float32", (None, 72)),
+             "translation": ("float32", (None, 3)), "joints3d": ("float32", (None, None, 3))})
+
+_DSAG_TENSORS = {"x": ("float32", (None, 2, 52, 3)), "rot6d": ("float32", (None, 2, 52, 6)),
+                 "mean_pose": ("float32", (2, 52, 3)), "root_residual": ("float32", (None, 6)),
+                 "wrists": ("float32", (None, 12)), "length_code": ("float32", (None, 1)),
+                 "mask": ("bool", (None, 2))}
+DSAG = v.View(name="dsag", version="1", description="NTU-Xpose in DSAG's layout",
+              inputs={"dsag": "ntu_xpose_dsag"}, build=v.dsag_sample, tensors=_DSAG_TENSORS)
+DSAG_HA12 = v.View(name="dsag_ha12", version="1", description="HumanAct12-Xpose in DSAG's layout",
+                   inputs={"dsag": "ha12_xpose_dsag"}, build=v.dsag_sample, tensors=_DSAG_TENSORS)
+
+VIEWS = {view.name: view for view in (HML263, ACTOR, DSAG, DSAG_HA12)}
+# The DAG that builds each view's shards (export shards --view NAME reads that DAG's outputs).
+VIEW_DAGS = {"hml263": "humanml3d", "actor": "sources", "dsag": "ntu_xpose", "dsag_ha12": "humanact12_xpose"}

@@ -1,0 +1,138 @@
+"""Stages that turn a dataset view into deterministic tar shards (docs/shards.md).
+
+For a :class:`stages.shards.views.View` named ``v``:
+
+* ``v_samples`` (per clip, expand): the view's sample of each clip, under the child id
+  ``<split>/<clip id>`` (so that splits are separate shard sets), or nothing for a clip the view
+  leaves out;
+* ``v_shards`` (grouped): consecutive samples of one split, in sorted order, packed into one tar
+  (``samples_per_shard`` each, or up to ``target_bytes``), optionally zstd-compressed as a whole;
+  the output is the shard file's bytes and its offset index;
+* ``v_shard_set`` (global): the shard list with sha256 and counts, the view's descriptor and its
+  statistics (e.g. Mean/Std), what ``shards.json`` holds.
+
+``motionpipe export shards --view v --out DIR`` writes the folder (stages/shards/format.py).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from pipeline import Array, Input, Json, Schema
+from stages.shards.views import View
+from stages.declare import declare
+
+SHARD = Schema(name="shard", version="1", fields={"data": Array("uint8", (None,)), "index": Json()})
+
+
+@dataclass(frozen=True)
+class ShardParams:
+    samples_per_shard: int = 0  # > 0: fixed count per shard; 0: fill up to target_bytes
+    target_bytes: int = 256 * 1024 * 1024
+    compression: Literal["none", "zstd"] = "none"
+
+
+def shard_groups(clip_ids: list[str], params: ShardParams, sizes: dict[str, int]) -> dict[str, list[str]]:
+    """``<split>/<clip>`` ids -> ``<split>/shard-00000``... in sorted order: a fixed count per shard,
+    or as many samples as fit ``target_bytes`` (their stored sizes; at least one per shard)."""
+    groups: dict[str, list[str]] = {}
+    by_split: dict[str, list[str]] = {}
+    for clip in clip_ids:
+        by_split.setdefault(clip.split("/", 1)[0], []).append(clip)
+    for split, clips in sorted(by_split.items()):
+        shard: list[str] = []
+        total = 0
+        index = 0
+        for clip in clips:
+            full = (params.samples_per_shard > 0 and len(shard) >= params.samples_per_shard) or (
+                params.samples_per_shard <= 0 and shard and total + sizes.get(clip, 0) > params.target_bytes)
+            if full:
+                groups[f"{split}/shard-{index:05d}"] = shard
+                shard, total, index = [], 0, index + 1
+            shard.append(clip)
+            total += sizes.get(clip, 0)
+        if shard:
+            groups[f"{split}/shard-{index:05d}"] = shard
+    return groups
+
+
+def _sample_schema(view: View) -> Schema:
+    fields: dict[str, Any] = {name: Array(dtype, tuple(shape)) for name, (dtype, shape) in view.tensors.items()}
+    fields["meta"] = Json()
+    return Schema(name=f"{view.name}_sample", version=view.version, fields=fields)
+
+
+def _shard_set_schema(view: View) -> Schema:
+    fields: dict[str, Any] = {"manifest": Json()}
+    fields.update({name: Array("float32", (None,)) for name in view.stats})
+    return Schema(name=f"{view.name}_shard_set", version=view.version, fields=fields)
+
+
+def view_stages(module: str, view: View) -> list:
+    """The three stages of ``view`` (see the module docstring), declared under ``module``."""
+
+    def samples(**ports: Any) -> dict:
+        clip_id = ports.pop("clip_id")
+        built = view.build(**ports)
+        if built is None:
+            return {}
+        split, tensors, meta = built
+        if "/" in split or not split:
+            raise ValueError(f"{clip_id}: split name {split!r} must be a non-empty name without '/'")
+        return {f"{split}/{clip_id}": {**{k: np.ascontiguousarray(v) for k, v in tensors.items()}, "meta": meta}}
+
+    def shards(samples: Any, params: ShardParams, group_id: str) -> dict:
+        from stages.shards.format import encode_sample, write_shard
+
+        encoded = []
+        for child in sorted(samples):
+            rec = samples[child]
+            encoded.append(encode_sample(rec["meta"]["clip_id"], {k: rec[k] for k in view.tensors}, rec["meta"]))
+        data, index = write_shard(encoded, group_id.rsplit("/", 1)[1] + (".tar.zst" if params.compression == "zstd"
+                                                                           else ".tar"), params.compression)
+        return {"data": np.frombuffer(data, np.uint8).copy(), "index": index}
+
+    def shard_set(**ports: Any) -> dict:
+        shard_outputs = ports.pop("shards")
+        splits: dict[str, list[dict[str, Any]]] = {}
+        for group in sorted(shard_outputs):
+            rec = shard_outputs[group]
+            split, name = group.split("/", 1)
+            data = rec["data"].tobytes()
+            splits.setdefault(split, []).append({"name": name, "sha256": hashlib.sha256(data).hexdigest(),
+                                                 "bytes": len(data), "samples": len(rec["index"]["samples"]),
+                                                 "compression": rec["index"]["compression"]})
+        out: dict[str, Any] = {"manifest": {"dataset": view.descriptor(), "splits": splits,
+                                            "samples": {s: sum(x["samples"] for x in v) for s, v in splits.items()}}}
+        for name, (stage_name, field_name) in view.stats.items():
+            stats = ports[f"stats_{name}"]
+            value = stats["*"] if "*" in stats else None
+            if value is None:
+                raise ValueError(f"{view.name}: statistics {name!r} from stage {stage_name!r} are not built")
+            out[name] = np.asarray(value[field_name], np.float32).reshape(-1)
+        return out
+
+    ports = list(view.inputs)
+    samples.__signature__ = _signature(ports + ["clip_id"])  # the engine reads the ports by name
+    sample_inputs = {p: Input(s, optional=p in view.optional) for p, s in view.inputs.items()}
+    st_samples = declare(module, samples, f"{view.name}_samples", version=view.version, inputs=sample_inputs,
+                         output=_sample_schema(view), expand=True)
+    st_shards = declare(module, shards, f"{view.name}_shards", version="1",
+                        inputs={"samples": Input(st_samples.name)}, params=ShardParams, output=SHARD,
+                        granularity="group", group_by=shard_groups)
+    set_inputs = {"shards": Input(st_shards.name)}
+    set_inputs.update({f"stats_{name}": Input(stage_name) for name, (stage_name, _) in view.stats.items()})
+    shard_set.__signature__ = _signature(list(set_inputs))
+    st_set = declare(module, shard_set, f"{view.name}_shard_set", version="1", inputs=set_inputs,
+                     output=_shard_set_schema(view), granularity="global")
+    return [st_samples, st_shards, st_set]
+
+
+def _signature(names: list[str]):
+    import inspect
+
+    return inspect.Signature([inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY) for n in names])
