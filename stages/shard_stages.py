@@ -83,7 +83,7 @@ def view_stages(module: str, view: View) -> list:
         split, tensors, meta = built
         if "/" in split or not split:
             raise ValueError(f"{clip_id}: split name {split!r} must be a non-empty name without '/'")
-        return {f"{split}/{clip_id}": {**{k: np.ascontiguousarray(v) for k, v in tensors.items()}, "meta": meta}}
+        return {f"{split}/{clip_id}": {**{k: np.asarray(v, order="C") for k, v in tensors.items()}, "meta": meta}}
 
     def shards(samples: Any, params: ShardParams, group_id: str) -> dict:
         from stages.shards.format import encode_sample, write_shard

@@ -1,0 +1,1 @@
+"""Training shards: deterministic tar shard sets with offset indexes (see ``format``)."""
