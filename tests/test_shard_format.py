@@ -531,3 +531,10 @@ def test_decode_npy_matches_np_load():
     np.save(obj, np.array([None, 1]), allow_pickle=True)
     with pytest.raises(ValueError, match="object dtype"):
         decode_npy(obj.getvalue())
+
+
+def test_index_entries_carry_the_sample_length_when_the_json_has_one():
+    with_length = encode_sample("a", {"motion": np.zeros((7, 3), np.float32)}, {"length": 7})
+    without = encode_sample("b", {"motion": np.zeros((2, 3), np.float32)}, {"caption": "no length"})
+    _, index = write_shard([with_length, without], "shard-00000")
+    assert index["samples"][0]["length"] == 7 and "length" not in index["samples"][1]

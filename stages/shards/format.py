@@ -196,7 +196,14 @@ def write_shard(samples: list[list[tuple[str, bytes]]], name: str, compression: 
                 raise ValueError(f"shard {file_name}: clip {clip_id!r} after {prev!r}: samples must be in "
                                  "strictly increasing clip-id order")
             prev = clip_id
-            entries.append({"key": key, "clip_id": clip_id, "members": offsets})
+            entry = {"key": key, "clip_id": clip_id, "members": offsets}
+            try:  # readers filter by length from the index, without reading the members
+                length = json.loads(members[-1][1]).get("length")
+            except (ValueError, AttributeError):
+                length = None  # not a JSON object: the reader reports the member itself
+            if isinstance(length, int):
+                entry["length"] = length
+            entries.append(entry)
     tar_bytes = buf.getvalue()
     stored = tar_bytes if compression == "none" else _compress(tar_bytes)
     index = {"format": INDEX_FORMAT, "version": VERSION, "shard": file_name, "compression": compression,
