@@ -30,6 +30,8 @@ bench: $(STAMP)
 	$(PY) bench/bench_executor_overhead.py
 	$(PY) bench/bench_hml263.py --quick
 	$(PY) bench/bench_xpose.py --clips 200
+	$(PY) bench/bench_shard_format.py
+	$(PY) bench/bench_shards.py
 
 clean:
 	rm -rf $(VENV) build .pytest_cache

@@ -14,14 +14,16 @@ HML263 = v.View(
     inputs={"features": "hml_features", "joints": "humanml3d_joints"}, build=v.hml263_sample,
     tensors={"motion": ("float32", (None, 263)), "joints": ("float32", (None, 22, 3))},
     stats={"mean": ("hml_stats", "mean"), "std": ("hml_stats", "std"),
-           "t2m_mean": ("hml_stats_t2m", "mean"), "t2m_std": ("hml_stats_t2m", "std")})
+           "t2m_mean": ("hml_stats_t2m", "mean"), "t2m_std": ("hml_stats_t2m", "std")},
+    windowing={"window": 64, "unit_length": 4})  # T2M-GPT's VQ-VAE: window_size 64, unit_length 4
 
 ACTOR = v.View(
     name="actor", version="1", description="ACTOR representation: SMPL row-6D rotations, translation, joints, y",
     inputs={"humanact12": "humanact12_actor_clips", "uestc": "uestc_clips"}, build=v.actor_sample,
     optional=frozenset({"humanact12", "uestc"}),
     tensors={"rot6d": ("float32", (None, 24, 6)), "poses": ("float32", (None, 72)),
-             "translation": ("float32", (None, 3)), "joints3d": ("float32", (None, None, 3))})
+             "translation": ("float32", (None, 3)), "joints3d": ("float32", (None, None, 3))},
+    windowing={"window": 64})  # UM-CVAE's fixed T = 64 (models_dsag_umcvae.md §3.1)
 
 _DSAG_TENSORS = {"x": ("float32", (None, 2, 52, 3)), "rot6d": ("float32", (None, 2, 52, 6)),
                  "mean_pose": ("float32", (2, 52, 3)), "root_residual": ("float32", (None, 6)),

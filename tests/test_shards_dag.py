@@ -54,6 +54,12 @@ def test_shards_per_split_with_the_stored_statistics(built, tmp_path):
     stats = w.read_outputs("hml_stats")["*"]
     np.testing.assert_array_equal(np.load(out / "stats" / "mean.npy"), stats["mean"])
     assert "verified" in mp("-C", str(built), "verify", "--shards", str(out)).stdout
+    from stages.shards.torch_data import ShardMapDataset
+
+    data = ShardMapDataset(out, "train", window="view", normalize="t2m")
+    assert (data.window, data.unit_length) == (64, 4)  # the view's declared T2M-GPT defaults
+    item = data[0]
+    assert item["motion"].shape[0] == min(64, item["json"]["length"] // 4 * 4)
 
 
 def test_two_fresh_builds_give_identical_shard_bytes(built, raw, tmp_path):

@@ -141,6 +141,20 @@ def test_two_fresh_builds_are_byte_identical_and_verify_rebuild_agrees(built, ra
     assert "identical bytes" in out
 
 
+def test_dsag_view_shards_read_back(built, tmp_path):
+    from stages.shards.torch_data import ShardMapDataset
+
+    ws, _ = built
+    mp("-C", str(ws), "export", "shards", "--view", "dsag", "--out", str(tmp_path / "dsag"))
+    dsag = Workspace.open(ws).read_outputs("ntu_xpose_dsag")
+    data = ShardMapDataset(tmp_path / "dsag", None)
+    assert len(data) == len(dsag)
+    item = data[0]
+    want = dsag[item["__key__"]]
+    np.testing.assert_array_equal(item["rot6d"].numpy(), want["rot6d"][:item["length"]])
+    assert item["json"]["rot6d"].startswith("interleaved_columns")
+
+
 def test_dsag_h5_has_the_keys_pose_py_reads(built, tmp_path):
     import h5py
 

@@ -64,7 +64,9 @@ class _ShardView:
     """Options and per-sample processing shared by the map-style and the iterable dataset.
 
     ``tensors``: the declared tensors to load (default all). ``window``/``crop``/``unit_length``:
-    see :meth:`crop_window`; tensors whose declared first axis is variable are cut together.
+    see :meth:`crop_window`; ``window="view"`` takes the window and unit length the view declares
+    (``shards.json`` ``dataset.windowing``); tensors whose declared first axis is variable are cut
+    together.
     ``min_length``/``max_length``: inclusive bounds on the JSON ``length``. ``normalize``: a stats
     prefix (``""`` or ``True``: ``mean``/``std``; ``"t2m"``: ``t2m_mean``/``t2m_std``; suffixes from
     ``stats_names``) applied as ``(x - mean) / std`` to ``normalize_tensor``. ``transform``: called
@@ -72,7 +74,7 @@ class _ShardView:
     """
 
     def __init__(self, root, split: str | None, *, tensors: Sequence[str] | None = None,
-                 window: int | None = None, crop: str = "random", unit_length: int = 1,
+                 window: int | str | None = None, crop: str = "random", unit_length: int = 1,
                  min_length: int = 1, max_length: int | None = None, normalize: str | bool | None = None,
                  normalize_tensor: str = "motion",
                  stats_names: tuple[str, str] = ("mean", "std"), seed: int = 0,
@@ -88,6 +90,10 @@ class _ShardView:
         # tensors whose first axis is the (variable) time axis are cropped together
         self.time_tensors = tuple(n for n in self.tensors
                                   if declared[n].get("shape") and declared[n]["shape"][0] is None)
+        if window == "view":  # the view's declared defaults (shards.json dataset.windowing)
+            windowing = shards.manifest["dataset"].get("windowing") or {}
+            window = windowing.get("window")
+            unit_length = windowing.get("unit_length", unit_length)
         if crop not in CROPS:
             raise ValueError(f"crop must be one of {CROPS}, not {crop!r}")
         if window is not None and int(window) < 1:

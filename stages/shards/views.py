@@ -26,11 +26,13 @@ class View:
     tensors: dict[str, tuple[str, tuple[int | None, ...]]]  # name -> (dtype, shape; None = variable)
     optional: frozenset[str] = frozenset()  # ports that may lack a clip (all optional: the union)
     stats: dict[str, tuple[str, str]] = field(default_factory=dict)  # name -> (global stage, field)
+    windowing: dict[str, int] = field(default_factory=dict)  # the models' defaults: window, unit_length
 
     def descriptor(self) -> dict[str, Any]:
         """The ``dataset`` entry of ``shards.json``."""
         return {"view": self.name, "version": self.version, "description": self.description,
-                "tensors": {k: {"dtype": d, "shape": list(s)} for k, (d, s) in sorted(self.tensors.items())}}
+                "tensors": {k: {"dtype": d, "shape": list(s)} for k, (d, s) in sorted(self.tensors.items())},
+                "windowing": dict(sorted(self.windowing.items()))}
 
 
 def _clip_meta(record: dict) -> dict[str, Any]:
