@@ -83,7 +83,9 @@ def view_stages(module: str, view: View) -> list:
         split, tensors, meta = built
         if "/" in split or not split:
             raise ValueError(f"{clip_id}: split name {split!r} must be a non-empty name without '/'")
-        return {f"{split}/{clip_id}": {**{k: np.asarray(v, order="C") for k, v in tensors.items()}, "meta": meta}}
+        # the clip's own id: a view over another view's samples (units ``<split>/<clip>``) keeps one split level
+        return {f"{split}/{meta.get('clip_id', clip_id)}": {**{k: np.asarray(v, order="C") for k, v in tensors.items()},
+                                                           "meta": meta}}
 
     def shards(samples: Any, params: ShardParams, group_id: str) -> dict:
         from stages.shards.format import encode_sample, write_shard
