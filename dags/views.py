@@ -5,6 +5,7 @@
 * ``actor`` (UM-CVAE, ACTOR): SMPL rotations as PyTorch3D row-6D, axis-angle ``poses``, translation
   relative to frame 0, ``joints3d``, label ``y``; HumanAct12Poses and UESTC clips.
 * ``dsag`` / ``dsag_ha12`` (DSAG): the NTU-Xpose / HumanAct12-Xpose DSAG layout.
+* ``t2m_codes`` (T2M-GPT's GPT): each clip's VQ codes with its captions (dags/train_t2mgpt.py).
 """
 
 from stages.shards import views as v
@@ -34,6 +35,16 @@ DSAG = v.View(name="dsag", version="1", description="NTU-Xpose in DSAG's layout"
 DSAG_HA12 = v.View(name="dsag_ha12", version="1", description="HumanAct12-Xpose in DSAG's layout",
                    inputs={"dsag": "ha12_xpose_dsag"}, build=v.dsag_sample, tensors=_DSAG_TENSORS)
 
-VIEWS = {view.name: view for view in (HML263, ACTOR, DSAG, DSAG_HA12)}
+def _code_sample(tokens):
+    from stages.t2mgpt_stages import code_sample
+
+    return code_sample(tokens)
+
+
+T2M_CODES = v.View(name="t2m_codes", version="1", description="T2M-GPT VQ codes per clip + captions (GPT training)",
+                   inputs={"tokens": "t2mgpt_tokens"}, build=_code_sample, tensors={"codes": ("int64", (None,))})
+
+VIEWS = {view.name: view for view in (HML263, ACTOR, DSAG, DSAG_HA12, T2M_CODES)}
 # The DAG that builds each view's shards (export shards --view NAME reads that DAG's outputs).
-VIEW_DAGS = {"hml263": "humanml3d", "actor": "sources", "dsag": "ntu_xpose", "dsag_ha12": "humanact12_xpose"}
+VIEW_DAGS = {"hml263": "humanml3d", "actor": "sources", "dsag": "ntu_xpose", "dsag_ha12": "humanact12_xpose",
+             "t2m_codes": "train_t2mgpt"}

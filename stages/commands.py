@@ -271,6 +271,14 @@ def register(sub: Any) -> None:
     xpose_cli.register(sub)
     _extend_verify(sub)
 
+    from stages import t2mgpt_sample
+    from stages.models import summary as model_summary
+    from stages.training import cli as training_cli
+
+    model_summary.register(sub)
+    training_cli.register(sub)
+    t2mgpt_sample.register(sub)
+
 
 def _extend_verify(sub: Any) -> None:
     """``motionpipe verify --shards DIR``: also check exported shard sets against their shards.json

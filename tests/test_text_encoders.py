@@ -1,0 +1,105 @@
+"""Caption encoders (stages/training/text_encoders.py): hashing determinism, errors, caching."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stages.training.text_encoders import (HashingTextEncoder, TextEncoder, encode_cached,
+                                           make_text_encoder)
+
+REPO = Path(__file__).resolve().parent.parent
+TEXTS = ["a man kicks something with his left leg.", "A person walks forward, then turns around.", ""]
+
+
+def test_hashing_is_deterministic_normalised_and_distinguishes_texts():
+    enc = make_text_encoder("hashing", dim=64)
+    assert isinstance(enc, TextEncoder) and enc.name == "hashing" and enc.dim == 64
+    a = enc.encode(TEXTS).numpy()
+    assert a.shape == (3, 64) and a.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(a, axis=1), 1.0, rtol=1e-6)  # the empty text too
+    assert np.array_equal(a, HashingTextEncoder(64).encode(TEXTS).numpy())
+    assert not np.allclose(a[0], a[1])
+    # case and punctuation do not matter; word order does (bigrams)
+    b = enc.encode(["A MAN kicks something, with his left leg", "leg left his with something kicks man a"]).numpy()
+    assert np.array_equal(a[0], b[0]) and not np.allclose(a[0], b[1])
+    # shared words give a positive similarity, disjoint ones about none
+    s = enc.encode(["a man walks", "a man runs", "jump twice"]).numpy()
+    assert s[0] @ s[1] > 0.3 and abs(s[0] @ s[2]) < 0.3
+
+
+def test_hashing_is_stable_across_processes():
+    """Another interpreter (another PYTHONHASHSEED) gives the same bytes; a pinned bucket guards
+    against a silent change of the hashing."""
+    code = ("import sys; sys.path.insert(0, %r); from stages.training.text_encoders import HashingTextEncoder as H;"
+            "print(H(512).encode_numpy(%r).tobytes().hex())") % (str(REPO), TEXTS)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={"PYTHONHASHSEED": "12345", "PATH": "/usr/bin:/bin"})
+    here = HashingTextEncoder(512).encode_numpy(TEXTS)
+    assert bytes.fromhex(out.stdout.strip()) == here.tobytes()
+    # pinned values: BLAKE2b-64 (person "motionpipe-txt") of "walk"; 3 unigrams + 2 bigrams into 8 buckets
+    assert HashingTextEncoder(1 << 20)._bucket("walk") == (668825, -1.0)
+    assert HashingTextEncoder(512)._bucket("walk") == (153, -1.0)
+    np.testing.assert_allclose(HashingTextEncoder(8).encode_numpy(["a man walks"])[0],
+                               [0.8164966, 0, 0, 0, 0.4082483, 0, 0.4082483, 0], atol=1e-6)
+
+
+def test_network_encoders_need_local_weights(tmp_path):
+    with pytest.raises(ValueError, match="text-encoder-weights"):
+        make_text_encoder("clip")
+    with pytest.raises(ValueError, match="no such file"):
+        make_text_encoder("clip", weights=tmp_path / "ViT-B-32.pt")
+    with pytest.raises(ValueError, match="no such folder"):
+        make_text_encoder("minilm", weights=tmp_path / "all-MiniLM-L6-v2")
+    with pytest.raises(ValueError, match="one of"):
+        make_text_encoder("glove")
+
+
+def test_missing_packages_are_named(tmp_path):
+    weights = tmp_path / "ViT-B-32.pt"
+    weights.write_bytes(b"not really")
+    folder = tmp_path / "minilm"
+    folder.mkdir()
+    for module, kind, path in (("clip", "clip", weights), ("sentence_transformers", "minilm", folder)):
+        try:
+            __import__(module)
+        except ImportError:
+            if kind == "clip":
+                try:
+                    __import__("open_clip")
+                    continue
+                except ImportError:
+                    pass
+            with pytest.raises(ValueError, match="sentence-transformers" if kind == "minilm" else "open_clip"):
+                make_text_encoder(kind, weights=path)
+
+
+class _Counting:
+    name, dim, cacheable = "counting", 3, True
+
+    def __init__(self):
+        self.seen: list[str] = []
+
+    def encode(self, texts):
+        import torch
+
+        self.seen += texts
+        return torch.tensor([[len(t), t.count("a"), 1.0] for t in texts], dtype=torch.float32)
+
+    def describe(self):
+        return {"name": self.name, "dim": self.dim}
+
+
+def test_encode_cached_reuses_the_cache_file(tmp_path):
+    cache = tmp_path / "cache.pt"
+    enc = _Counting()
+    first = encode_cached(enc, ["abc", "a", "abc"], cache)
+    assert first.shape == (3, 3) and sorted(enc.seen) == ["a", "abc"] and cache.exists()
+    again = _Counting()
+    second = encode_cached(again, ["a", "banana"], cache)
+    assert again.seen == ["banana"]  # "a" came from the file
+    assert second[0].tolist() == first[1].tolist() and second[1].tolist() == [6.0, 3.0, 1.0]
