@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(PY) bench/bench_xpose.py --clips 200
 	$(PY) bench/bench_shard_format.py
 	$(PY) bench/bench_shards.py
+	$(PY) bench/bench_t2mgpt_vq_step.py --quick
 
 clean:
 	rm -rf $(VENV) build .pytest_cache

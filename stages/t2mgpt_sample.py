@@ -2,7 +2,8 @@
 
 The checkpoints come from a workspace that ran ``train_t2mgpt`` (stages ``t2mgpt_vq`` and
 ``t2mgpt_gpt``; statistics from ``hml263_shard_set``) or from files written by ``motionpipe train``
-(``--vq``, ``--gpt`` and ``--stats``: a shard folder with ``stats/t2m_mean.npy``, ``t2m_std.npy``).
+(``--vq`` and ``--gpt``; the statistics the VQ-VAE was trained with are in its checkpoint, or
+``--stats``: a shard folder with ``stats/t2m_mean.npy``, ``t2m_std.npy``).
 """
 
 from __future__ import annotations
@@ -64,17 +65,22 @@ def _from_files(args: argparse.Namespace):
     from stages.training.checkpoint import build_from_checkpoint, load_checkpoint
     from stages.training.text_encoders import make_text_encoder
 
-    if not (args.vq and args.gpt and args.stats):
-        raise InputError("sample t2mgpt: pass --vq, --gpt and --stats together (or run in a workspace "
-                         "that ran train_t2mgpt)")
+    if not (args.vq and args.gpt):
+        raise InputError("sample t2mgpt: pass --vq and --gpt together (or run in a workspace that ran train_t2mgpt)")
     for path in (args.vq, args.gpt):
         if not Path(path).exists():
             raise InputError(f"{path}: no such checkpoint")
-    stats = Path(args.stats) / "stats"
-    try:
-        mean, std = np.load(stats / "t2m_mean.npy"), np.load(stats / "t2m_std.npy")
-    except OSError as exc:
-        raise InputError(f"{stats}: no t2m_mean.npy / t2m_std.npy ({exc})") from None
+    if args.stats:
+        stats = Path(args.stats) / "stats"
+        try:
+            mean, std = np.load(stats / "t2m_mean.npy"), np.load(stats / "t2m_std.npy")
+        except OSError as exc:
+            raise InputError(f"{stats}: no t2m_mean.npy / t2m_std.npy ({exc})") from None
+    else:  # the statistics the VQ-VAE was trained with, stored in its checkpoint
+        vq_stats = load_checkpoint(args.vq).get("stats")
+        if not vq_stats:
+            raise InputError(f"{args.vq}: the checkpoint stores no statistics; pass --stats SHARDS")
+        mean, std = vq_stats["mean"].numpy(), vq_stats["std"].numpy()
     gpt_ckpt = load_checkpoint(args.gpt)
     encoder = gpt_ckpt.get("text_encoder") or {"name": "hashing"}
     text_encoder = make_text_encoder(encoder.get("kind", encoder.get("name", "hashing")),
@@ -116,5 +122,6 @@ def register(sub: Any) -> None:
     p.add_argument("--sample", action="store_true", help="multinomial sampling (default: greedy)")
     p.add_argument("--vq", metavar="CKPT", help="a VQ-VAE checkpoint from 'motionpipe train' (default: the workspace's)")
     p.add_argument("--gpt", metavar="CKPT", help="a GPT checkpoint from 'motionpipe train'")
-    p.add_argument("--stats", metavar="SHARDS", help="the hml263 shard folder whose t2m_mean/t2m_std the VQ-VAE used")
+    p.add_argument("--stats", metavar="SHARDS", help="with --vq/--gpt: the hml263 shard folder whose t2m_mean/t2m_std "
+                                                      "to use (default: the statistics stored in the VQ checkpoint)")
     p.set_defaults(func=cmd_sample)
