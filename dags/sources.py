@@ -20,7 +20,8 @@ def text_id(rel: str) -> str:
     return rel.rsplit("/", 1)[-1].rsplit(".", 1)[0]
 
 
-_shards = view_stages(__name__, views.ACTOR)
+_shards = [st for view in (views.ACTOR, views.ACTOR_HUMANACT12, views.ACTOR_UESTC)
+           for st in view_stages(__name__, view)]
 bind(globals(), _shards)
 
 dag = Dag(

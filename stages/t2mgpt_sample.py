@@ -40,7 +40,7 @@ def generate(vq: Any, gpt: Any, text_encoder: Any, text: str, mean: np.ndarray, 
 def _from_workspace(args: argparse.Namespace):
     from pipeline.workspace import Workspace
     from stages.models.t2mgpt_gpt import GPT_PRESETS, GPTConfig, T2MGPT
-    from stages.t2mgpt_stages import _vq_model, record_to_state
+    from stages.t2mgpt_stages import vq_model, record_to_state
     from stages.training.text_encoders import make_text_encoder
 
     ws = Workspace.open(args.workspace)
@@ -49,7 +49,7 @@ def _from_workspace(args: argparse.Namespace):
     if "*" not in vq_out or "*" not in gpt_out or "*" not in sets:
         raise InputError("no trained T2M-GPT in this workspace: run the train_t2mgpt DAG first "
                          "(or pass --vq, --gpt and --stats)")
-    vq = _vq_model(vq_out["*"])
+    vq = vq_model(vq_out["*"])
     record = gpt_out["*"]
     cfg = record["meta"].get("config") or {}
     gpt = T2MGPT(GPTConfig(**cfg) if cfg else GPT_PRESETS[record["meta"]["preset"]])

@@ -9,7 +9,6 @@ unchanged configuration never retrains. Checkpoints are stored as records: the s
 
 from __future__ import annotations
 
-import io
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,85 +17,11 @@ from typing import Any, Literal
 import numpy as np
 
 from pipeline import Array, Json, Schema
+from stages.train_stages import CHECKPOINT, materialise, record_to_state, trained_record
 
-CHECKPOINT = Schema(name="t2mgpt_checkpoint", version="1",
-                    fields={"weights": Array("uint8", (None,)), "meta": Json()})
+__all__ = ["CHECKPOINT", "TOKENS", "record_to_state"]
+
 TOKENS = Schema(name="t2mgpt_tokens", version="1", fields={"codes": Array("int64", (None,)), "meta": Json()})
-
-
-def _materialise(shards: Any, shard_set: dict, folder: Path) -> Path:
-    """Write a view's shard outputs as a shard folder (what the trainers read)."""
-    from stages.shards.format import write_shard_set
-
-    splits: dict[str, list[tuple[bytes, dict]]] = {}
-    for group in sorted(shards):
-        rec = shards[group]
-        splits.setdefault(group.split("/", 1)[0], []).append((rec["data"].tobytes(), rec["index"]))
-    stats = {k: v for k, v in shard_set.items() if k != "manifest"}
-    write_shard_set(folder, shard_set["manifest"]["dataset"], splits, stats or None)
-    return folder
-
-
-_EXTRA = "::"  # npz name of an extra-state tensor: "<state key>::<name>"
-
-
-def state_to_record(checkpoint: dict[str, Any], meta: dict[str, Any]) -> dict:
-    """A model state dict as deterministic npz bytes + JSON metadata. Modules' extra state (a dict
-    of tensors, e.g. the quantizer's EMA sums) is stored as ``<key>::<name>`` arrays."""
-    import torch
-
-    arrays: dict[str, np.ndarray] = {}
-    extra: list[str] = []
-    for key, value in sorted(checkpoint.items()):
-        if torch.is_tensor(value):
-            arrays[key] = value.detach().cpu().numpy()
-        elif isinstance(value, dict) and all(torch.is_tensor(v) for v in value.values()):
-            extra.append(key)
-            arrays.update((f"{key}{_EXTRA}{name}", v.detach().cpu().numpy()) for name, v in sorted(value.items()))
-        else:
-            raise TypeError(f"state entry {key!r}: cannot store a {type(value).__name__}")
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    return {"weights": np.frombuffer(buf.getvalue(), np.uint8).copy(), "meta": {**meta, "extra_state": extra}}
-
-
-def record_to_state(record: dict) -> dict[str, Any]:
-    """The state dict (torch tensors, extra state regrouped) of a checkpoint record."""
-    import torch
-
-    state: dict[str, Any] = {}
-    with np.load(io.BytesIO(record["weights"].tobytes()), allow_pickle=False) as z:
-        for name in z.files:
-            value = torch.from_numpy(z[name].copy())
-            if _EXTRA in name:
-                key, sub = name.split(_EXTRA, 1)
-                state.setdefault(key, {})[sub] = value
-            else:
-                state[name] = value
-    return state
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if hasattr(value, "item") and getattr(value, "ndim", 1) == 0:
-        return value.item()
-    return value if isinstance(value, (str, int, float, bool)) or value is None else str(value)
-
-
-def _trained_record(result: Any, kind: str, params: Any) -> dict:
-    from stages.training.checkpoint import load_checkpoint
-
-    path = result.best if result.best is not None else result.last
-    ckpt = load_checkpoint(path)
-    meta = {"kind": kind, "preset": ckpt.get("preset"), "config": _jsonable(ckpt.get("config", {})),
-            "step": int(ckpt.get("step", result.steps)), "params": _jsonable(vars(params)),
-            "text_encoder": _jsonable(ckpt.get("text_encoder")), "checkpoint": Path(path).name}
-    return state_to_record(ckpt["model"], meta)
 
 
 @dataclass(frozen=True)
@@ -112,13 +37,13 @@ def train_vq_stage(shards: Any, shard_set: dict, params: VQTrainParams) -> dict:
     from stages.training.t2mgpt import train_vq
 
     with tempfile.TemporaryDirectory(prefix="t2mgpt_vq_") as tmp:
-        data = _materialise(shards, shard_set["*"], Path(tmp) / "shards")
+        data = materialise(shards, shard_set["*"], Path(tmp) / "shards")
         result = train_vq(data, Path(tmp) / "run", preset=params.preset, max_steps=params.max_steps,
                           batch_size=params.batch_size, seed=params.seed, device="cpu", progress=False)
-        return _trained_record(result, "t2mgpt-vq", params)
+        return trained_record(result, "t2mgpt-vq", params)
 
 
-def _vq_model(record: dict):
+def vq_model(record: dict):
     from stages.models.t2mgpt_vq import VQ_PRESETS, VQConfig, VQVAE
 
     cfg = record["meta"].get("config") or {}
@@ -138,7 +63,7 @@ def tokens_stage(sample: dict, vq: dict, stats: dict) -> dict:
     mean, std = shard_set["t2m_mean"].reshape(1, -1), shard_set["t2m_std"].reshape(1, -1)
     motion = (sample["motion"] - mean) / std
     with torch.no_grad():
-        codes = tokenize(_vq_model(vq), motion.astype(np.float32), unit_length=4)
+        codes = tokenize(vq_model(vq), motion.astype(np.float32), unit_length=4)
     meta = sample["meta"]
     return {"codes": np.asarray(codes, np.int64),
             "meta": {"clip_id": meta["clip_id"], "split": meta["split"], "captions": meta["captions"],
@@ -168,8 +93,8 @@ def train_gpt_stage(shards: Any, shard_set: dict, params: GPTTrainParams) -> dic
     from stages.training.t2mgpt import train_gpt
 
     with tempfile.TemporaryDirectory(prefix="t2mgpt_gpt_") as tmp:
-        data = _materialise(shards, shard_set["*"], Path(tmp) / "codes")
+        data = materialise(shards, shard_set["*"], Path(tmp) / "codes")
         result = train_gpt(data, Path(tmp) / "run", preset=params.preset, text_encoder=params.text_encoder,
                            max_steps=params.max_steps, batch_size=params.batch_size, pkeep=params.pkeep,
                            seed=params.seed, device="cpu", progress=False)
-        return _trained_record(result, "t2mgpt-gpt", params)
+        return trained_record(result, "t2mgpt-gpt", params)

@@ -80,6 +80,16 @@ def actor_sample(humanact12: dict | None, uestc: dict | None) -> tuple[str, dict
                    "joints3d": record.joints[0].astype(np.float32)}, meta
 
 
+def actor_humanact12_sample(humanact12: dict) -> tuple[str, dict, dict] | None:
+    """The ``actor`` view of HumanAct12Poses clips only (one UM-CVAE dataset)."""
+    return actor_sample(humanact12, None)
+
+
+def actor_uestc_sample(uestc: dict) -> tuple[str, dict, dict] | None:
+    """The ``actor`` view of UESTC clips only."""
+    return actor_sample(None, uestc)
+
+
 # -- dsag: DSAG (52 joints, interleaved-column 6D, root residual, wrists, length code) ------------
 
 def dsag_sample(dsag: dict) -> tuple[str, dict, dict] | None:

@@ -1,0 +1,108 @@
+"""Shared pieces of the training stages (T2M-GPT, UM-CVAE, DSAG): a view's shard outputs written
+as a shard folder for the trainers, and checkpoints stored as stage outputs (the model's tensors as
+deterministic ``np.savez`` bytes, the rest as JSON metadata).
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import Array, Json, Schema
+
+CHECKPOINT = Schema(name="model_checkpoint", version="1",
+                    fields={"weights": Array("uint8", (None,)), "meta": Json()})
+
+
+def materialise(shards: Any, shard_set: dict, folder: Path) -> Path:
+    """Write a view's shard outputs as a shard folder (what the trainers read)."""
+    from stages.shards.format import write_shard_set
+
+    splits: dict[str, list[tuple[bytes, dict]]] = {}
+    for group in sorted(shards):
+        rec = shards[group]
+        splits.setdefault(group.split("/", 1)[0], []).append((rec["data"].tobytes(), rec["index"]))
+    stats = {k: v for k, v in shard_set.items() if k != "manifest"}
+    write_shard_set(folder, shard_set["manifest"]["dataset"], splits, stats or None)
+    return folder
+
+
+_EXTRA = "::"  # npz name of an extra-state tensor: "<state key>::<name>"
+
+
+def state_to_record(checkpoint: dict[str, Any], meta: dict[str, Any]) -> dict:
+    """A model state dict as deterministic npz bytes + JSON metadata. Modules' extra state (a dict
+    of tensors, e.g. the quantizer's EMA sums) is stored as ``<key>::<name>`` arrays."""
+    import torch
+
+    arrays: dict[str, np.ndarray] = {}
+    extra: list[str] = []
+    for key, value in sorted(checkpoint.items()):
+        if torch.is_tensor(value):
+            arrays[key] = value.detach().cpu().numpy()
+        elif isinstance(value, dict) and all(torch.is_tensor(v) for v in value.values()):
+            extra.append(key)
+            arrays.update((f"{key}{_EXTRA}{name}", v.detach().cpu().numpy()) for name, v in sorted(value.items()))
+        else:
+            raise TypeError(f"state entry {key!r}: cannot store a {type(value).__name__}")
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return {"weights": np.frombuffer(buf.getvalue(), np.uint8).copy(), "meta": {**meta, "extra_state": extra}}
+
+
+def record_to_state(record: dict) -> dict[str, Any]:
+    """The model state dict (torch tensors, extra state regrouped) of a checkpoint record."""
+    return {k: v for k, v in _load_state(record).items() if not k.startswith(EXTRA_PREFIX)}
+
+
+def _load_state(record: dict) -> dict[str, Any]:
+    import torch
+
+    state: dict[str, Any] = {}
+    with np.load(io.BytesIO(record["weights"].tobytes()), allow_pickle=False) as z:
+        for name in z.files:
+            value = torch.from_numpy(z[name].copy())
+            if _EXTRA in name:
+                key, sub = name.split(_EXTRA, 1)
+                state.setdefault(key, {})[sub] = value
+            else:
+                state[name] = value
+    return state
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if hasattr(value, "item") and getattr(value, "ndim", 1) == 0:
+        return value.item()
+    return value if isinstance(value, (str, int, float, bool)) or value is None else str(value)
+
+
+EXTRA_PREFIX = "@"  # checkpoint entries beside the model (e.g. UM-CVAE's FiLM bank) in a record
+
+
+def trained_record(result: Any, kind: str, params: Any, extras: tuple[str, ...] = ()) -> dict:
+    """A trainer's best (else last) checkpoint as a record: the model's tensors, the ``extras``
+    entries (tensors or dicts of tensors), and the config, preset, step and params as metadata."""
+    from stages.training.checkpoint import load_checkpoint
+
+    path = result.best if result.best is not None else result.last
+    ckpt = load_checkpoint(path)
+    meta = {"kind": kind, "preset": ckpt.get("preset"), "config": _jsonable(ckpt.get("config", {})),
+            "step": int(ckpt.get("step", result.steps)), "params": _jsonable(vars(params)),
+            "text_encoder": _jsonable(ckpt.get("text_encoder")), "checkpoint": Path(path).name}
+    state = dict(ckpt["model"])
+    state.update((EXTRA_PREFIX + entry, ckpt[entry]) for entry in extras if entry in ckpt)
+    return state_to_record(state, meta)
+
+
+def record_extras(record: dict) -> dict[str, Any]:
+    """The ``extras`` entries of a :func:`trained_record` (``record_to_state`` leaves them out)."""
+    return {k[len(EXTRA_PREFIX):]: v for k, v in _load_state(record).items() if k.startswith(EXTRA_PREFIX)}
