@@ -90,6 +90,12 @@ def _from_files(args: argparse.Namespace):
 
 
 def cmd_sample(args: argparse.Namespace) -> int:
+    if args.model != "t2mgpt":
+        from stages.action_sample import cmd_sample_action
+
+        return cmd_sample_action(args)
+    if not args.text:
+        raise InputError("sample t2mgpt: --text is required")
     vq, gpt, text_encoder, mean, std = _from_files(args) if args.vq or args.gpt else _from_workspace(args)
     try:
         out = generate(vq, gpt, text_encoder, args.text, np.asarray(mean, np.float64), np.asarray(std, np.float64),
@@ -112,10 +118,12 @@ def cmd_sample(args: argparse.Namespace) -> int:
 
 
 def register(sub: Any) -> None:
-    """Add ``motionpipe sample t2mgpt``."""
-    p = sub.add_parser("sample", help="generate motion from a trained model")
-    p.add_argument("model", choices=["t2mgpt"])
-    p.add_argument("--text", required=True, help="the caption")
+    """Add ``motionpipe sample t2mgpt|umcvae|dsag``."""
+    from stages.action_sample import add_arguments
+
+    p = sub.add_parser("sample", help="generate motion from a trained model (t2mgpt, umcvae, dsag)")
+    p.add_argument("model", choices=["t2mgpt", "umcvae", "dsag"])
+    p.add_argument("--text", help="t2mgpt: the caption")
     p.add_argument("-o", "--output", required=True, metavar="OUT.npy",
                    help="joints (T, 22, 3); OUT.features.npy (T, 263) and OUT.codes.npy beside it")
     p.add_argument("--seed", type=int, default=0)
@@ -124,4 +132,5 @@ def register(sub: Any) -> None:
     p.add_argument("--gpt", metavar="CKPT", help="a GPT checkpoint from 'motionpipe train'")
     p.add_argument("--stats", metavar="SHARDS", help="with --vq/--gpt: the hml263 shard folder whose t2m_mean/t2m_std "
                                                       "to use (default: the statistics stored in the VQ checkpoint)")
+    add_arguments(p)
     p.set_defaults(func=cmd_sample)

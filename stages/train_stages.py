@@ -40,17 +40,23 @@ def state_to_record(checkpoint: dict[str, Any], meta: dict[str, Any]) -> dict:
 
     arrays: dict[str, np.ndarray] = {}
     extra: list[str] = []
+    plain: dict[str, dict[str, Any]] = {}  # non-tensor members of dict entries (e.g. the bank's clip keys)
     for key, value in sorted(checkpoint.items()):
         if torch.is_tensor(value):
             arrays[key] = value.detach().cpu().numpy()
-        elif isinstance(value, dict) and all(torch.is_tensor(v) for v in value.values()):
+        elif isinstance(value, dict):
             extra.append(key)
-            arrays.update((f"{key}{_EXTRA}{name}", v.detach().cpu().numpy()) for name, v in sorted(value.items()))
+            for name, v in sorted(value.items()):
+                if torch.is_tensor(v):
+                    arrays[f"{key}{_EXTRA}{name}"] = v.detach().cpu().numpy()
+                else:
+                    plain.setdefault(key, {})[name] = _jsonable(v)
         else:
             raise TypeError(f"state entry {key!r}: cannot store a {type(value).__name__}")
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    return {"weights": np.frombuffer(buf.getvalue(), np.uint8).copy(), "meta": {**meta, "extra_state": extra}}
+    return {"weights": np.frombuffer(buf.getvalue(), np.uint8).copy(),
+            "meta": {**meta, "extra_state": extra, "extra_plain": plain}}
 
 
 def record_to_state(record: dict) -> dict[str, Any]:
@@ -70,6 +76,8 @@ def _load_state(record: dict) -> dict[str, Any]:
                 state.setdefault(key, {})[sub] = value
             else:
                 state[name] = value
+    for key, values in (record["meta"].get("extra_plain") or {}).items():
+        state.setdefault(key, {}).update(values)
     return state
 
 

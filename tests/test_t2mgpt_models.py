@@ -445,6 +445,6 @@ def test_summary_cli_json(capsys):
     assert "t2mgpt-gpt (tiny):" in capsys.readouterr().out
     assert summarize("t2mgpt-vq", "tiny")["config"]["width"] == 64
     with pytest.raises(ValueError, match="unknown model"):
-        summarize("dsag", "paper")
+        summarize("no-such-model", "paper")
     with pytest.raises(SystemExit):
         parse(["models", "summary", "t2mgpt-vq", "--preset", "huge"])

@@ -29,10 +29,24 @@ def _build_gpt(preset: str) -> tuple[Any, Any]:
     return T2MGPT(cfg), cfg
 
 
+def _build_umcvae(preset: str) -> tuple[Any, Any]:
+    from stages.models.umcvae import build_umcvae
+
+    return build_umcvae(preset)
+
+
+def _build_dsag(preset: str) -> tuple[Any, Any]:
+    from stages.models.dsag import build_for_summary
+
+    return build_for_summary(preset)
+
+
 # model name -> builder(preset) -> (torch module, its frozen config dataclass)
 MODELS: dict[str, Callable[[str], tuple[Any, Any]]] = {
     "t2mgpt-vq": _build_vq,
     "t2mgpt-gpt": _build_gpt,
+    "dsag": _build_dsag,
+    "umcvae": _build_umcvae,
 }
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 FORMAT = "motionpipe-checkpoint"
 VERSION = 1
-KINDS = ("t2mgpt-vq", "t2mgpt-gpt")
+KINDS = ("t2mgpt-vq", "t2mgpt-gpt", "dsag", "umcvae")
 
 
 def rng_state() -> dict:

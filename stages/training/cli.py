@@ -1,4 +1,4 @@
-"""``motionpipe train t2mgpt-vq | t2mgpt-codes | t2mgpt-gpt``: the T2M-GPT trainers on shard folders.
+"""``motionpipe train t2mgpt-vq | t2mgpt-codes | t2mgpt-gpt | umcvae | dsag``: trainers on shard folders.
 
 Registered by the lead through :func:`register` (argparse subparsers). Heavy imports happen in the
 commands; errors (``ValueError``) print ``motionpipe: error: ...`` and exit with status 2.
@@ -67,6 +67,27 @@ def cmd_codes(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_action_model(args: argparse.Namespace) -> int:
+    """``train umcvae`` / ``train dsag`` on an actor_* / dsag* shard folder."""
+    try:
+        if args.train_command == "umcvae":
+            from stages.training.umcvae import train_umcvae
+
+            result = train_umcvae(Path(args.shards), Path(args.out), preset=args.preset, max_steps=args.max_steps,
+                                  batch_size=args.batch_size, seed=args.seed, device=args.device,
+                                  resume=args.resume, lambda_kl=args.lambda_kl, progress=not args.no_progress)
+        else:
+            from stages.training.dsag import train_dsag
+
+            result = train_dsag(Path(args.shards), Path(args.out), preset=args.preset, max_steps=args.max_steps,
+                                batch_size=args.batch_size, seed=args.seed, device=args.device,
+                                resume=args.resume, kl=args.kl, progress=not args.no_progress)
+    except ValueError as exc:
+        return _fail(exc)
+    _summary(result)
+    return 0
+
+
 def _common(q: argparse.ArgumentParser) -> None:
     q.add_argument("--shards", required=True, metavar="DIR")
     q.add_argument("--out", required=True, metavar="DIR", help="run folder: last.pt, best.pt, metrics.jsonl, run.json")
@@ -81,8 +102,8 @@ def _common(q: argparse.ArgumentParser) -> None:
 
 
 def register(sub: Any) -> None:
-    """Add ``train t2mgpt-vq``, ``train t2mgpt-codes`` and ``train t2mgpt-gpt`` to the ``motionpipe`` parser."""
-    p = sub.add_parser("train", help="train models on shard folders (T2M-GPT VQ-VAE, codes, GPT)")
+    """Add ``train t2mgpt-vq|t2mgpt-codes|t2mgpt-gpt|umcvae|dsag`` to the ``motionpipe`` parser."""
+    p = sub.add_parser("train", help="train models on shard folders (T2M-GPT VQ-VAE, codes, GPT; UM-CVAE; DSAG)")
     ts = p.add_subparsers(dest="train_command", required=True, metavar="MODEL")
 
     q = ts.add_parser("t2mgpt-vq", help="train the T2M-GPT VQ-VAE on an hml263 shard folder")
@@ -112,3 +133,14 @@ def register(sub: Any) -> None:
     q.add_argument("--pkeep", type=float, metavar="P", help="probability of keeping an input code (-1: drawn "
                                                             "per batch; default: the preset's, 0.5)")
     q.set_defaults(func=cmd_gpt)
+
+    q = ts.add_parser("umcvae", help="train UM-CVAE on an actor_* shard folder (ACTOR representation)")
+    _common(q)
+    q.add_argument("--lambda-kl", type=float, default=1e-5, help="KL weight (1e-5 HumanAct12, 1e-6 UESTC/BABEL)")
+    q.set_defaults(func=cmd_action_model)
+
+    q = ts.add_parser("dsag", help="train DSAG on a dsag / dsag_ha12 shard folder")
+    _common(q)
+    q.add_argument("--kl", choices=["constant", "cyclic"], default="constant",
+                   help="KL weight: constant as released (default) or cyclically annealed as the paper says")
+    q.set_defaults(func=cmd_action_model)

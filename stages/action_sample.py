@@ -1,0 +1,95 @@
+"""``motionpipe sample umcvae`` and ``motionpipe sample dsag``: joints from a trained model.
+
+Checkpoints come from files written by ``motionpipe train umcvae|dsag`` (``--checkpoint``) or from a
+workspace stage of ``train_umcvae`` / ``train_dsag`` (``--stage``, default ``umcvae_humanact12`` /
+``dsag_ntu``). ``--action`` is the class id in the training view's label space.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stages.commands import InputError
+
+_DEFAULT_STAGE = {"umcvae": "umcvae_humanact12", "dsag": "dsag_ntu"}
+
+
+def _checkpoint(args: argparse.Namespace, tmp: Path) -> Path:
+    """The checkpoint file to sample from: ``--checkpoint``, or the workspace stage's record re-saved."""
+    if args.checkpoint:
+        if not Path(args.checkpoint).is_file():
+            raise InputError(f"{args.checkpoint}: no such checkpoint")
+        return Path(args.checkpoint)
+    from pipeline.workspace import Workspace
+    from stages.train_stages import record_extras, record_to_state
+    from stages.training.checkpoint import save_checkpoint
+
+    stage = args.stage or _DEFAULT_STAGE[args.model]
+    outputs = Workspace.open(args.workspace).read_outputs(stage)
+    if "*" not in outputs:
+        raise InputError(f"no trained model in stage {stage!r} of this workspace: run its DAG first "
+                         f"(or pass --checkpoint)")
+    record = outputs["*"]
+    meta = record["meta"]
+    ckpt = {"kind": meta["kind"], "model": record_to_state(record), "config": meta["config"],
+            "preset": meta["preset"], "step": meta["step"], **record_extras(record)}
+    return save_checkpoint(tmp / "model.pt", ckpt)
+
+
+def _save(target: Path, arrays: dict[str, np.ndarray]) -> list[str]:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    stem = target.with_suffix("") if target.suffix == ".npy" else target
+    written = []
+    for name, array in arrays.items():
+        path = target if name == "joints" else Path(f"{stem}.{name}.npy")
+        tmp = path.with_name(f".{path.name}.tmp")
+        with open(tmp, "wb") as f:
+            np.save(f, np.asarray(array))
+        os.replace(tmp, path)
+        written.append(str(path))
+    return written
+
+
+def cmd_sample_action(args: argparse.Namespace) -> int:
+    if args.action is None:
+        raise InputError(f"sample {args.model}: --action ID is required")
+    with tempfile.TemporaryDirectory(prefix=f"sample_{args.model}_") as tmp:
+        path = _checkpoint(args, Path(tmp))
+        try:
+            if args.model == "umcvae":
+                from stages.training.umcvae import sample_umcvae
+
+                interpolate = tuple(args.interpolate) if args.interpolate else None
+                weights = tuple(args.weights) if args.weights else ((0.5, 0.5) if interpolate else None)
+                outputs, joints = sample_umcvae(path, args.action, interpolate=interpolate, weights=weights,
+                                                seed=args.seed, num=1, with_joints=True)
+                arrays = {"joints": joints[0], "actor": outputs[0]}
+            else:
+                from stages.training.dsag import sample_dsag
+
+                out = sample_dsag(path, args.action, persons=args.persons, seed=args.seed, num=1)
+                n = int(np.asarray(out["length"]).reshape(-1)[0])
+                arrays = {"joints": np.asarray(out["joints"])[0][:n], "rot6d": np.asarray(out["rot6d"])[0][:n],
+                          "root": np.asarray(out["root"])[0][:n]}
+        except (ValueError, KeyError) as exc:
+            raise InputError(f"sample {args.model}: {exc}") from None
+    written = _save(Path(args.output), arrays)
+    print(f"{args.model} action {args.action}: joints {tuple(arrays['joints'].shape)}; " + ", ".join(written))
+    return 0
+
+
+def add_arguments(p: Any) -> None:
+    """The ``sample`` options of the action-conditioned models."""
+    p.add_argument("--action", type=int, metavar="ID", help="umcvae, dsag: the class id (the view's label space)")
+    p.add_argument("--interpolate", type=int, nargs=2, metavar=("A", "B"),
+                   help="umcvae: mix two FiLM bank rows of the class")
+    p.add_argument("--weights", type=float, nargs=2, metavar=("WA", "WB"), help="umcvae: weights of A and B")
+    p.add_argument("--persons", type=int, choices=[1, 2], default=2, help="dsag: persons to generate")
+    p.add_argument("--checkpoint", metavar="CKPT", help="umcvae, dsag: a checkpoint from 'motionpipe train'")
+    p.add_argument("--stage", help="umcvae, dsag: the workspace's training stage (default umcvae_humanact12 / dsag_ntu)")

@@ -1,0 +1,57 @@
+"""Training stages of the ``train_umcvae`` and ``train_dsag`` DAGs (docs/training.md).
+
+Each trains on one shard view (materialised from the view's shard outputs) and stores the best
+checkpoint as a record (``stages/train_stages.py``); keyed like any stage, so an unchanged
+configuration never retrains.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from stages.train_stages import materialise, trained_record
+
+
+@dataclass(frozen=True)
+class UMCVAETrainParams:
+    preset: Literal["tiny", "paper"] = "tiny"
+    max_steps: int = 300
+    batch_size: int = 16
+    seed: int = 0
+    lambda_kl: float = 1e-5  # 1e-5 HumanAct12, 1e-6 UESTC / BABEL (models_dsag_umcvae.md §3.3)
+
+
+def train_umcvae_stage(shards: Any, shard_set: dict, params: UMCVAETrainParams) -> dict:
+    """UM-CVAE on an ``actor_*`` view (the FiLM bank is kept with the weights)."""
+    from stages.training.umcvae import train_umcvae
+
+    with tempfile.TemporaryDirectory(prefix="umcvae_") as tmp:
+        data = materialise(shards, shard_set["*"], Path(tmp) / "shards")
+        result = train_umcvae(data, Path(tmp) / "run", preset=params.preset, max_steps=params.max_steps,
+                              batch_size=params.batch_size, seed=params.seed, device="cpu",
+                              lambda_kl=params.lambda_kl, progress=False)
+        return trained_record(result, "umcvae", params, extras=("bank",))
+
+
+@dataclass(frozen=True)
+class DSAGTrainParams:
+    preset: Literal["tiny", "paper"] = "tiny"
+    max_steps: int = 300
+    batch_size: int = 16
+    seed: int = 0
+    kl: Literal["constant", "cyclic"] = "constant"  # constant as released; cyclic as the paper says
+
+
+def train_dsag_stage(shards: Any, shard_set: dict, params: DSAGTrainParams) -> dict:
+    """DSAG on a ``dsag*`` view."""
+    from stages.training.dsag import train_dsag
+
+    with tempfile.TemporaryDirectory(prefix="dsag_") as tmp:
+        data = materialise(shards, shard_set["*"], Path(tmp) / "shards")
+        result = train_dsag(data, Path(tmp) / "run", preset=params.preset, max_steps=params.max_steps,
+                            batch_size=params.batch_size, seed=params.seed, device="cpu", kl=params.kl,
+                            progress=False)
+        return trained_record(result, "dsag", params, extras=("rest", "view_rot"))

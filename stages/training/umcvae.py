@@ -1,0 +1,420 @@
+"""UM-CVAE training on an ``actor`` shard set (:func:`train_umcvae`) and generation from the FiLM bank
+(:func:`sample_umcvae`).
+
+Recipe (models_dsag_umcvae.md §3.3): loss = rc + rcxyz + lambda_kl * KL, with rc the MSE of the
+output representation (row 6D + translation row), rcxyz the MSE of FK joints of output and input, KL
+``-0.5 sum(1 + logvar - mu^2 - e^logvar)`` summed over batch and dims (as released); AdamW (weight
+decay 0.01, PyTorch's default, as ``train_cvae.py``), no scheduler. Clips are cut to ``T`` frames
+(random shift per (seed, epoch, clip)); shorter clips are padded by repeating the last frame (ACTOR,
+``fair = False``), so every frame counts in the loss.
+
+rcxyz uses forward kinematics on the default SMPL-24 rest skeleton
+(``stages.body_models.default_rest_offsets("smpl24")``), root-relative per frame (translation added
+only with ``vertstrans``); the released code runs the SMPL layer (mesh vertices by default).
+
+FiLM bank (§3.4): after training (and at every checkpoint) the gamma, beta of up to ``bank_size``
+(60) training clips per class, the first in clip-id order, centre-cropped, model in eval mode, are
+stored with the checkpoint. Generation draws z ~ N(0, I) and a bank row of the requested class (or
+mixes two rows with weights (w_a, w_b)).
+
+Determinism: the batch of step ``s`` is a pure function of (seed, s) (per-epoch permutations), and
+torch's RNG is re-seeded from (seed, s) before every step, so a resumed run equals an uninterrupted
+one. Single process (no DDP).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import random
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stages.training.checkpoint import rng_state, save_checkpoint
+from stages.training.t2mgpt import BEST, LAST, METRICS, RUN, TrainResult
+
+KIND = "umcvae"
+BANK_SIZE = 60
+# "paper": ACTOR's HumanAct12 command (batch 20, lr 1e-4, lambda_kl 1e-5; 5000 epochs of 1,191 clips
+# = 300,000 steps at batch 20); the UM-CVAE README gives no values (models_dsag_umcvae.md §3.3, §4).
+TRAIN_PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {"batch_size": 20, "lr": 1e-4, "weight_decay": 0.01, "max_steps": 300_000, "lambda_kl": 1e-5,
+              "lambda_rc": 1.0, "lambda_rcxyz": 1.0, "vertstrans": False, "log_every": 100, "save_every": 5000,
+              "bank_size": BANK_SIZE},
+    "tiny": {"batch_size": 4, "lr": 2e-3, "weight_decay": 0.01, "max_steps": 200, "lambda_kl": 1e-5,
+             "lambda_rc": 1.0, "lambda_rcxyz": 1.0, "vertstrans": False, "log_every": 10, "save_every": 100,
+             "bank_size": BANK_SIZE},
+}
+_CADENCE = ("max_steps", "log_every", "save_every")
+
+
+def _seed64(*parts: Any) -> int:
+    digest = hashlib.blake2b(repr(parts).encode(), digest_size=8, person=b"mp-umcvae-seed").digest()
+    return int.from_bytes(digest, "little") >> 1
+
+
+def _step_items(n: int, batch: int, seed: int, step: int) -> list[tuple[int, int]]:
+    """(epoch, index) of the samples of step ``step``: positions [s B, (s+1) B) of the concatenated
+    per-epoch permutations."""
+    out, perms = [], {}
+    for p in range(step * batch, (step + 1) * batch):
+        epoch, within = divmod(p, n)
+        if epoch not in perms:
+            perms[epoch] = np.random.default_rng([seed, epoch, 0xACD]).permutation(n)
+        out.append((epoch, int(perms[epoch][within])))
+    return out
+
+
+# -- data ---------------------------------------------------------------------------------------------
+
+class ActorClips:
+    """The train clips of an ``actor`` shard set as model inputs (J + 1, 6, T) and labels."""
+
+    def __init__(self, shards: str | os.PathLike, frames: int, seed: int, split: str = "train"):
+        from stages.shards.format import ShardSet
+        from stages.shards.torch_data import ShardMapDataset
+
+        self.root = Path(shards)
+        manifest = ShardSet(self.root).manifest
+        if not str(manifest["dataset"].get("view", "")).startswith("actor"):
+            raise ValueError(f"{self.root / 'shards.json'}: view {manifest['dataset'].get('view')!r}, "
+                             "UM-CVAE trains on an 'actor' view (actor, actor_humanact12, actor_uestc)")
+        if split not in manifest["splits"]:
+            raise ValueError(f"{self.root / 'shards.json'}: no {split!r} split (has {sorted(manifest['splits'])})")
+        self.frames = frames
+        self.ds = ShardMapDataset(self.root, split, tensors=("rot6d", "translation"), window=frames,
+                                  crop="random", seed=seed)
+        self.center = ShardMapDataset(self.root, split, tensors=("rot6d", "translation"), window=frames,
+                                      crop="center")
+        if len(self.ds) == 0:
+            raise ValueError(f"{self.root}: the {split!r} split is empty")
+        self.labels = np.zeros(len(self.ds), np.int64)
+        self.keys = self.ds.keys() if hasattr(self.ds, "keys") else [None] * len(self.ds)
+        for i in range(len(self.ds)):
+            meta = self.center[i]["json"]
+            conv = str(meta.get("rot6d", "rows"))
+            if not conv.startswith("rows"):
+                raise ValueError(f"{self.root}: clip {meta.get('clip_id')!r}: rot6d is {conv!r}, the actor view "
+                                 "stores PyTorch3D rows")
+            if "y" not in meta:
+                raise ValueError(f"{self.root}: clip {meta.get('clip_id')!r} has no label 'y'")
+            self.labels[i] = int(meta["y"])
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    def _x(self, sample: dict) -> np.ndarray:
+        from schemas.rotations import Rot6D, SixDConvention
+        from stages.models.umcvae import to_actor_input
+
+        rot = sample["rot6d"].numpy()
+        trans = sample["translation"].numpy()
+        if rot.shape[0] < self.frames:  # pad by repeating the last frame (ACTOR, fair = False)
+            idx = np.minimum(np.arange(self.frames), rot.shape[0] - 1)
+            rot, trans = rot[idx], trans[idx]
+        return to_actor_input(Rot6D(rot, SixDConvention.ROWS), trans)
+
+    def item(self, epoch: int, i: int) -> np.ndarray:
+        self.ds.set_epoch(epoch)
+        return self._x(self.ds[i])
+
+    def centred(self, i: int) -> np.ndarray:
+        return self._x(self.center[i])
+
+
+# -- losses -------------------------------------------------------------------------------------------
+
+def umcvae_loss(out: dict, x, skeleton, *, lambda_kl: float, lambda_rc: float = 1.0, lambda_rcxyz: float = 1.0,
+                vertstrans: bool = False) -> tuple[Any, dict]:
+    """(mixed loss, {"rc", "rcxyz", "kl", "loss"}) (all frames valid: padding repeats frames)."""
+    import torch
+    import torch.nn.functional as F
+
+    from stages.models.umcvae import actor_joints
+
+    rc = F.mse_loss(out["output"], x)
+    rcxyz = F.mse_loss(actor_joints(out["output"], skeleton, vertstrans), actor_joints(x, skeleton, vertstrans))
+    mu, logvar = out["mu"], out["logvar"]
+    kl = -0.5 * torch.sum(1 + logvar - mu.pow(2) - logvar.exp())
+    loss = lambda_rc * rc + lambda_rcxyz * rcxyz + lambda_kl * kl
+    return loss, {"rc": rc.detach(), "rcxyz": rcxyz.detach(), "kl": kl.detach(), "loss": loss.detach()}
+
+
+# -- FiLM bank ----------------------------------------------------------------------------------------
+
+def film_bank(model, clips: ActorClips, *, per_class: int = BANK_SIZE, seed: int = 0, batch_size: int = 64) -> dict:
+    """gamma, beta (N, latent) of the first ``per_class`` clips of each class (clip-id order), their
+    labels (N,) and clip ids; the model in eval mode (gating dropout on only in ``released`` mode,
+    then seeded from ``seed``)."""
+    import torch
+
+    rows = [int(i) for c in sorted(set(clips.labels.tolist()))
+            for i in np.flatnonzero(clips.labels == c)[:per_class]]
+    device = next(model.parameters()).device
+    was_training = model.training
+    model.eval()
+    gammas, betas = [], []
+    state = torch.get_rng_state()
+    torch.manual_seed(_seed64(seed, "bank"))
+    try:
+        with torch.no_grad():
+            for first in range(0, len(rows), batch_size):
+                part = rows[first:first + batch_size]
+                x = torch.from_numpy(np.stack([clips.centred(i) for i in part])).to(device)
+                y = torch.from_numpy(clips.labels[part]).to(device)
+                g, b = model.encoder.film(x, y)
+                gammas.append(g.cpu())
+                betas.append(b.cpu())
+    finally:
+        torch.set_rng_state(state)
+        model.train(was_training)
+    return {"gamma": torch.cat(gammas), "beta": torch.cat(betas),
+            "labels": torch.from_numpy(clips.labels[rows].copy()),
+            "keys": [str(clips.keys[i]) for i in rows]}
+
+
+def bank_rows(bank: dict, action: int):
+    """Indices into the bank of class ``action``'s rows."""
+    idx = np.flatnonzero(bank["labels"].numpy() == int(action))
+    if len(idx) == 0:
+        raise ValueError(f"FiLM bank has no row of class {action} (classes: "
+                         f"{sorted(set(bank['labels'].tolist()))})")
+    return idx
+
+
+# -- checkpoints --------------------------------------------------------------------------------------
+
+def load_umcvae_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
+    """A checkpoint written by :func:`train_umcvae` (``torch.load(weights_only=True)``)."""
+    import pickle
+
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such checkpoint file")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except (RuntimeError, pickle.UnpicklingError, EOFError, OSError) as exc:
+        raise ValueError(f"{path}: not a readable checkpoint ({exc})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != "motionpipe-checkpoint" or ckpt.get("kind") != KIND:
+        raise ValueError(f"{path}: not a motionpipe UM-CVAE checkpoint (format/kind missing)")
+    return ckpt
+
+
+def model_from_checkpoint(ckpt: dict, device: str = "cpu"):
+    from stages.models.umcvae import UMCVAE, config_from_dict
+
+    model = UMCVAE(config_from_dict(ckpt["config"]))
+    model.load_state_dict(ckpt["model"])
+    return model.to(device).eval()
+
+
+# -- training -----------------------------------------------------------------------------------------
+
+def _resolve(preset: str, explicit: dict, out: Path, resume: bool, seed: int) -> tuple[dict, dict | None]:
+    if preset not in TRAIN_PRESETS:
+        raise ValueError(f"preset must be one of {sorted(TRAIN_PRESETS)}, not {preset!r}")
+    last = out / LAST
+    if last.exists() and not resume:
+        raise ValueError(f"{last}: a checkpoint exists; pass resume=True (--resume) or another output folder")
+    if resume and last.exists():
+        ckpt = load_umcvae_checkpoint(last)
+        train = dict(ckpt["train"])
+        for k, v in explicit.items():
+            if v is None:
+                continue
+            if k in _CADENCE:
+                train[k] = v
+            elif v != train.get(k):
+                raise ValueError(f"{last}: resuming with {k}={v!r}, the checkpoint was trained with {k}={train.get(k)!r}")
+        if ckpt["preset"] != preset or int(ckpt["seed"]) != int(seed):
+            raise ValueError(f"{last}: trained with preset {ckpt['preset']!r} and seed {ckpt['seed']}, "
+                             f"not {preset!r} and {seed}")
+        return train, ckpt
+    return {**TRAIN_PRESETS[preset], **{k: v for k, v in explicit.items() if v is not None}}, None
+
+
+def train_umcvae(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str = "tiny",
+                 max_steps: int | None = None, batch_size: int | None = None, seed: int = 123,
+                 device: str = "cpu", resume: bool = False, lambda_kl: float | None = None,
+                 num_classes: int | None = None, progress: bool = True, lr: float | None = None,
+                 log_every: int | None = None, save_every: int | None = None,
+                 gating_dropout_mode: str | None = None, vertstrans: bool | None = None,
+                 bank_size: int | None = None, model_overrides: dict | None = None) -> TrainResult:
+    """Train UM-CVAE (``preset``: ``paper`` or ``tiny``, model and recipe) on the train split of an
+    ``actor`` shard set; writes ``last.pt`` (with the FiLM bank), ``metrics.jsonl``, ``run.json``.
+
+    ``lambda_kl``: 1e-5 (HumanAct12, the default) or 1e-6 (UESTC, BABEL). ``num_classes``: default
+    max(y) + 1 of the train split. ``gating_dropout_mode``: ``"train"`` (default) or ``"released"``.
+    """
+    import torch
+
+    from stages.models.umcvae import PRESETS, UMCVAE, config_from_dict, default_skeleton
+
+    shards, out = Path(shards), Path(out)
+    overrides = dict(model_overrides or {})
+    if gating_dropout_mode is not None:
+        overrides["gating_dropout_mode"] = gating_dropout_mode
+    explicit = {"batch_size": batch_size, "max_steps": max_steps, "lambda_kl": lambda_kl, "lr": lr,
+                "log_every": log_every, "save_every": save_every, "vertstrans": vertstrans, "bank_size": bank_size,
+                "num_classes": num_classes, "model_overrides": overrides or None}
+    train, ckpt = _resolve(preset, explicit, out, resume, seed)
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' requested but torch.cuda.is_available() is False")
+    frames = int(dict(train.get("model_overrides") or {}).get("num_frames", PRESETS[preset].num_frames))
+    clips = ActorClips(shards, frames, seed)
+    classes = int(train["num_classes"]) if train.get("num_classes") else int(clips.labels.max()) + 1
+    if clips.labels.min() < 0 or clips.labels.max() >= classes:
+        raise ValueError(f"{shards}: labels {clips.labels.min()}..{clips.labels.max()} do not fit {classes} classes")
+    cfg = dataclasses.replace(PRESETS[preset], num_classes=classes, **dict(train.get("model_overrides") or {}))
+    config = dataclasses.asdict(cfg)
+    skeleton = default_skeleton()
+    out.mkdir(parents=True, exist_ok=True)
+
+    torch.manual_seed(seed)
+    random.seed(seed)
+    np.random.seed(seed % (1 << 32))
+    model = UMCVAE(cfg).to(device)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=float(train["lr"]), weight_decay=float(train["weight_decay"]))
+    start = 0
+    if ckpt is not None:
+        if config_from_dict(ckpt["config"]) != cfg:
+            raise ValueError(f"{out / LAST}: model config {ckpt['config']} differs from {config}")
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        start = int(ckpt["step"])
+    total = int(train["max_steps"])
+    (out / RUN).write_text(json.dumps({"kind": KIND, "preset": preset, "config": config, "train": train,
+                                       "seed": seed, "shards": str(shards)}, indent=1, sort_keys=True) + "\n")
+    _trim_metrics(out / METRICS, start if ckpt is not None else None)
+    bar = _progress(progress, start, total)
+    B = int(train["batch_size"])
+    weights = {k: train[k] for k in ("lambda_kl", "lambda_rc", "lambda_rcxyz", "vertstrans")}
+
+    def save(step: int) -> None:
+        bank = film_bank(model, clips, per_class=int(train["bank_size"]), seed=seed)
+        save_checkpoint(out / LAST, {"kind": KIND, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                                     "step": step, "config": config, "preset": preset, "train": train, "seed": seed,
+                                     "rng": rng_state(), "bank": bank, "world_size": 1})
+
+    sums: dict[str, Any] = {}
+    count, tick, tick_step = 0, time.perf_counter(), start
+    try:
+        for step in range(start, total):
+            items = _step_items(len(clips), B, seed, step)
+            x = torch.from_numpy(np.stack([clips.item(e, i) for e, i in items])).to(device)
+            y = torch.from_numpy(clips.labels[[i for _, i in items]]).to(device)
+            torch.manual_seed(_seed64(seed, step, "torch"))
+            model.train()
+            result = model(x, y)
+            loss, parts = umcvae_loss(result, x, skeleton, **weights)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            for k, v in parts.items():
+                sums[k] = sums.get(k, 0.0) + float(v)
+            count += 1
+            done = step + 1
+            if done % int(train["log_every"]) == 0 or done == total:
+                now = time.perf_counter()
+                speed = (done - tick_step) / max(now - tick, 1e-9)
+                entry = {"step": done, "split": "train", "lr": float(train["lr"]), "it_s": speed,
+                         **{k: v / count for k, v in sorted(sums.items())}}
+                with open(out / METRICS, "a") as f:
+                    f.write(json.dumps(entry, sort_keys=True) + "\n")
+                if bar is not None:
+                    bar.update(bar.task_ids[0], completed=done, loss=f"{entry['loss']:.4f}")
+                sums, count, tick, tick_step = {}, 0, now, done
+            elif bar is not None:
+                bar.update(bar.task_ids[0], completed=done)
+            if done % int(train["save_every"]) == 0 or done == total:
+                save(done)
+        if ckpt is None and total == 0:
+            save(0)
+    finally:
+        if bar is not None:
+            bar.stop()
+    best = out / BEST
+    return TrainResult(out_dir=out, steps=max(start, total), last=out / LAST, best=best if best.exists() else None,
+                       metrics=out / METRICS)
+
+
+def _trim_metrics(path: Path, resume_step: int | None) -> None:
+    """Fresh run: empty the file; resume: keep the entries up to the checkpoint's step."""
+    if resume_step is None or not path.exists():
+        path.write_text("")
+        return
+    kept = [ln + "\n" for ln in path.read_text().splitlines()
+            if ln.strip() and json.loads(ln).get("step", 0) <= resume_step]
+    path.write_text("".join(kept))
+
+
+def _progress(enabled: bool, start: int, total: int):
+    if not enabled:
+        return None
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    bar = Progress(TextColumn("[bold]umcvae"), BarColumn(), MofNCompleteColumn(), TextColumn("loss {task.fields[loss]}"),
+                   TimeRemainingColumn())
+    bar.start()
+    bar.add_task("umcvae", total=total, completed=start, loss="-")
+    return bar
+
+
+# -- generation ---------------------------------------------------------------------------------------
+
+def sample_umcvae(checkpoint_path: str | os.PathLike, action: int, *, interpolate: tuple[int, int] | None = None,
+                  weights: tuple[float, float] | None = None, row: int | None = None, seed: int = 0, num: int = 1,
+                  device: str = "cpu", with_joints: bool = False):
+    """``num`` motions of class ``action``: (num, J + 1, 6, T) float32 in the ACTOR representation
+    (row 6D + translation row). z ~ N(0, I) (seeded by ``seed``); FiLM parameters: a bank row of
+    the class drawn per sample (``row``: that row, counted within the class), or with
+    ``interpolate=(a, b)`` (rows within the class) the mix ``w_a bank[a] + w_b bank[b]`` of gamma
+    and beta (``weights``, default (0.5, 0.5)). ``with_joints``: also return joints (num, T, J, 3)
+    by forward kinematics on the default SMPL-24 rest skeleton (translation row added)."""
+    import torch
+
+    from schemas.kinematics import forward_kinematics
+    from stages.models.umcvae import default_skeleton, from_actor_output
+
+    ckpt = load_umcvae_checkpoint(checkpoint_path)
+    model = model_from_checkpoint(ckpt, device)
+    bank = ckpt.get("bank")
+    if not bank:
+        raise ValueError(f"{checkpoint_path}: the checkpoint has no FiLM bank")
+    rows = bank_rows(bank, action)
+    rng = np.random.default_rng([int(seed), 0xF11])
+    gen = torch.Generator().manual_seed(int(seed))
+    z = torch.randn(num, model.cfg.latent_dim, generator=gen)
+    gamma_all, beta_all = bank["gamma"].float(), bank["beta"].float()
+    if interpolate is not None:
+        a, b = (int(v) for v in interpolate)
+        wa, wb = (0.5, 0.5) if weights is None else (float(weights[0]), float(weights[1]))
+        for v in (a, b):
+            if not 0 <= v < len(rows):
+                raise ValueError(f"{checkpoint_path}: class {action} has {len(rows)} bank rows, not row {v}")
+        gamma = (wa * gamma_all[rows[a]] + wb * gamma_all[rows[b]]).expand(num, -1)
+        beta = (wa * beta_all[rows[a]] + wb * beta_all[rows[b]]).expand(num, -1)
+    else:
+        if row is not None and not 0 <= int(row) < len(rows):
+            raise ValueError(f"{checkpoint_path}: class {action} has {len(rows)} bank rows, not row {row}")
+        pick = rows[np.full(num, int(row))] if row is not None else rows[rng.integers(0, len(rows), num)]
+        gamma, beta = gamma_all[pick], beta_all[pick]
+    with torch.no_grad():
+        out = model.decode(z.to(device), gamma.to(device), beta.to(device)).cpu().numpy().astype(np.float32)
+    if not with_joints:
+        return out
+    skel = default_skeleton()
+    joints = []
+    for motion in out:
+        rot6d, trans = from_actor_output(motion)
+        off = skel.offsets.copy()
+        off[0] = 0.0  # root-relative, then the translation row
+        joints.append(forward_kinematics(rot6d.to_matrix(), off, skel.parents, root_translation=trans))
+    return out, np.stack(joints).astype(np.float32)

@@ -1,0 +1,87 @@
+"""The train_umcvae and train_dsag DAGs (tiny presets, a few steps) and sampling from their stages."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from conftest import motionpipe as mp
+
+from pipeline.workspace import Workspace
+
+UMCVAE_TOML = """[run]
+dag = "train_umcvae"
+[executor]
+kind = "serial"
+[sources.ntu]
+path = "raw/none"
+[sources.humanact12]
+path = "raw/humanact12"
+[sources.humanact12_actor]
+path = "raw/HumanAct12Poses"
+[sources.uestc]
+path = "raw/uestc"
+[sources.uestc_names]
+path = "raw/uestc"
+[sources.uestc_frames]
+path = "raw/uestc"
+[sources.uestc_classes]
+path = "raw/uestc"
+[params.umcvae_humanact12]
+max_steps = 10
+batch_size = 4
+[params.umcvae_uestc]
+max_steps = 10
+batch_size = 4
+lambda_kl = 1e-6
+"""
+
+DSAG_TOML = """[run]
+dag = "train_dsag"
+[executor]
+kind = "serial"
+[sources.ntu]
+path = "raw/xpose/ntu"
+[sources.expose]
+path = "raw/xpose/expose"
+[params.ntu_xpose_sequence]
+classes = "all"
+[params.dsag_ntu]
+max_steps = 5
+batch_size = 2
+"""
+
+
+def test_train_umcvae_dag_keeps_the_film_bank_and_samples(tmp_path: Path):
+    from stages.train_stages import record_extras
+
+    mp("synth", "--out", str(tmp_path / "raw"), "--sources", "humanact12", "uestc", "--clips", "8", "--seed", "2")
+    (tmp_path / "raw" / "none").mkdir()
+    (tmp_path / "pipeline.toml").write_text(UMCVAE_TOML)
+    mp("-C", str(tmp_path), "run")
+    record = Workspace.open(tmp_path).read_outputs("umcvae_humanact12")["*"]
+    bank = record_extras(record)["bank"]
+    assert record["meta"]["kind"] == "umcvae" and bank["gamma"].shape[0] == len(bank["keys"]) > 0
+    assert "no-op" in mp("-C", str(tmp_path), "run").stdout
+    label = int(bank["labels"][0])
+    out = tmp_path / "s.npy"
+    mp("-C", str(tmp_path), "sample", "umcvae", "--action", str(label), "-o", str(out))
+    joints = np.load(out)
+    assert joints.ndim == 3 and joints.shape[1:] == (24, 3) and np.isfinite(joints).all()
+    mixed = tmp_path / "m.npy"
+    mp("-C", str(tmp_path), "sample", "umcvae", "--action", str(label), "--interpolate", "0", "0",
+       "--weights", "1", "0", "-o", str(mixed))
+    assert np.load(mixed).shape == joints.shape
+
+
+def test_train_dsag_dag_trains_on_ntu_xpose_and_samples_two_persons(tmp_path: Path):
+    mp("synth", "--out", str(tmp_path / "raw"), "--sources", "xpose", "--clips", "12", "--seed", "3")
+    (tmp_path / "pipeline.toml").write_text(DSAG_TOML)
+    mp("-C", str(tmp_path), "run", check=False)  # HumanAct12-Xpose is not configured here
+    record = Workspace.open(tmp_path).read_outputs("dsag_ntu")["*"]
+    assert record["meta"]["kind"] == "dsag" and record["meta"]["preset"] == "tiny"
+    labels = sorted({s["meta"]["label"] for s in Workspace.open(tmp_path).read_outputs("ntu_xpose_dsag").values()})
+    out = tmp_path / "d.npy"
+    mp("-C", str(tmp_path), "sample", "dsag", "--action", str(labels[0]), "-o", str(out))
+    joints = np.load(out)
+    assert joints.shape[1:] == (2, 52, 3) and 1 <= joints.shape[0] <= 64 and np.isfinite(joints).all()
