@@ -66,8 +66,9 @@ def save_checkpoint(path: str | os.PathLike, checkpoint: dict) -> Path:
     return path
 
 
-def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
-    """A checkpoint written by :func:`save_checkpoint` (``torch.load(weights_only=True)``)."""
+def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu", kind: str | None = None) -> dict:
+    """A checkpoint written by :func:`save_checkpoint` (``torch.load(weights_only=True)``); with
+    ``kind``, one of that model only."""
     import pickle
 
     import torch
@@ -80,7 +81,9 @@ def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
     except (RuntimeError, pickle.UnpicklingError, EOFError, OSError) as exc:
         raise ValueError(f"{path}: not a readable checkpoint ({exc})") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or ckpt.get("kind") not in KINDS:
-        raise ValueError(f"{path}: not a motionpipe T2M-GPT checkpoint (format/kind missing)")
+        raise ValueError(f"{path}: not a motionpipe checkpoint (format/kind missing)")
+    if kind is not None and ckpt["kind"] != kind:
+        raise ValueError(f"{path}: a {ckpt['kind']} checkpoint, not {kind}")
     return ckpt
 
 

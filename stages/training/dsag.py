@@ -168,20 +168,10 @@ def _forward(net, b: dict) -> dict:
 # -- checkpoints ----------------------------------------------------------------------------------------
 
 def load_dsag_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
-    """A ``dsag`` checkpoint written by :func:`train_dsag` (``torch.load(weights_only=True)``)."""
-    import torch
+    """A DSAG checkpoint (``torch.load(weights_only=True)``; stages/training/checkpoint.py)."""
+    from stages.training.checkpoint import load_checkpoint
 
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such checkpoint file")
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file
-        raise ValueError(f"{path}: not a readable checkpoint ({exc})") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or ckpt.get("kind") != KIND:
-        raise ValueError(f"{path}: not a motionpipe DSAG checkpoint (format/kind missing)")
-    return ckpt
-
+    return load_checkpoint(path, map_location, kind=KIND)
 
 def _resolve(preset: str, explicit: dict, out: Path, resume: bool, seed: int) -> tuple[dict, dict | None]:
     if preset not in DSAG_TRAIN_PRESETS:

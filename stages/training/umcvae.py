@@ -190,22 +190,10 @@ def bank_rows(bank: dict, action: int):
 # -- checkpoints --------------------------------------------------------------------------------------
 
 def load_umcvae_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
-    """A checkpoint written by :func:`train_umcvae` (``torch.load(weights_only=True)``)."""
-    import pickle
+    """A UM-CVAE checkpoint (``torch.load(weights_only=True)``; stages/training/checkpoint.py)."""
+    from stages.training.checkpoint import load_checkpoint
 
-    import torch
-
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such checkpoint file")
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except (RuntimeError, pickle.UnpicklingError, EOFError, OSError) as exc:
-        raise ValueError(f"{path}: not a readable checkpoint ({exc})") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != "motionpipe-checkpoint" or ckpt.get("kind") != KIND:
-        raise ValueError(f"{path}: not a motionpipe UM-CVAE checkpoint (format/kind missing)")
-    return ckpt
-
+    return load_checkpoint(path, map_location, kind=KIND)
 
 def model_from_checkpoint(ckpt: dict, device: str = "cpu"):
     from stages.models.umcvae import UMCVAE, config_from_dict
