@@ -20,7 +20,7 @@ def text_id(rel: str) -> str:
     return rel.rsplit("/", 1)[-1].rsplit(".", 1)[0]
 
 
-_shards = [st for view in (views.ACTOR, views.ACTOR_HUMANACT12, views.ACTOR_UESTC)
+_shards = [st for view in (views.ACTOR, views.ACTOR_HUMANACT12, views.ACTOR_UESTC, views.ACTOR_BABEL)
            for st in view_stages(__name__, view)]
 bind(globals(), _shards)
 

@@ -1,8 +1,10 @@
-"""UM-CVAE trained from our shards: the sources DAG's ``actor_humanact12`` and ``actor_uestc`` views
--> ``umcvae_humanact12`` / ``umcvae_uestc`` (stages/action_train_stages.py; docs/training.md).
+"""UM-CVAE trained from our shards: the sources DAG's ``actor_humanact12``, ``actor_uestc`` and
+``actor_babel`` views -> ``umcvae_humanact12`` / ``umcvae_uestc`` / ``umcvae_babel``
+(stages/action_train_stages.py; docs/training.md). BABEL-60: ``[params.babel_segments] subset =
+"babel60"``.
 
-``[params.umcvae_humanact12]`` / ``[params.umcvae_uestc]``: preset, max_steps, batch_size, seed,
-lambda_kl (1e-5 HumanAct12, 1e-6 UESTC as the seed papers).
+``[params.umcvae_*]``: preset, max_steps, batch_size, seed, lambda_kl (1e-5 HumanAct12, 1e-6 UESTC
+and BABEL, as the seed papers).
 """
 
 from dags import sources
@@ -20,7 +22,8 @@ def _trainer(name: str, view: str):
 
 umcvae_humanact12 = _trainer("umcvae_humanact12", "actor_humanact12")
 umcvae_uestc = _trainer("umcvae_uestc", "actor_uestc")
+umcvae_babel = _trainer("umcvae_babel", "actor_babel")
 
 dag = Dag("train_umcvae", sources=list(sources.dag.sources.values()),
-          stages=[*sources.dag.stages, umcvae_humanact12, umcvae_uestc],
-          description="UM-CVAE on HumanAct12 and UESTC (ACTOR representation shards)")
+          stages=[*sources.dag.stages, umcvae_humanact12, umcvae_uestc, umcvae_babel],
+          description="UM-CVAE on HumanAct12, UESTC and BABEL (ACTOR representation shards)")

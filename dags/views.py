@@ -4,7 +4,8 @@
   captions and tokens; the shipped Mean/Std and T2M-GPT's feat_bias variant as statistics.
 * ``actor`` (UM-CVAE, ACTOR): SMPL rotations as PyTorch3D row-6D, axis-angle ``poses``, translation
   relative to frame 0, ``joints3d``, label ``y``; HumanAct12Poses and UESTC clips; ``actor_humanact12``
-  and ``actor_uestc`` the same per dataset (UM-CVAE trains on one at a time).
+  and ``actor_uestc`` the same per dataset (UM-CVAE trains on one at a time); ``actor_babel`` the
+  BABEL segments (BABEL-60 with ``[params.babel_segments] subset = "babel60"``).
 * ``dsag`` / ``dsag_ha12`` (DSAG): the NTU-Xpose / HumanAct12-Xpose DSAG layout.
 * ``t2m_codes`` (T2M-GPT's GPT): each clip's VQ codes with its captions (dags/train_t2mgpt.py).
 """
@@ -35,6 +36,10 @@ ACTOR_UESTC = v.View(
     name="actor_uestc", version="1", description="UESTC (ACTOR release) in the ACTOR representation (UM-CVAE)",
     inputs={"uestc": "uestc_clips"}, build=v.actor_uestc_sample, tensors=ACTOR.tensors, windowing=ACTOR.windowing)
 
+ACTOR_BABEL = v.View(
+    name="actor_babel", version="1", description="BABEL segments (BABEL-60/120) in the ACTOR representation (UM-CVAE)",
+    inputs={"segment": "babel_segments"}, build=v.actor_babel_sample, tensors=ACTOR.tensors, windowing=ACTOR.windowing)
+
 _DSAG_TENSORS = {"x": ("float32", (None, 2, 52, 3)), "rot6d": ("float32", (None, 2, 52, 6)),
                  "mean_pose": ("float32", (2, 52, 3)), "root_residual": ("float32", (None, 6)),
                  "wrists": ("float32", (None, 12)), "length_code": ("float32", (None, 1)),
@@ -53,8 +58,10 @@ def _code_sample(tokens):
 T2M_CODES = v.View(name="t2m_codes", version="1", description="T2M-GPT VQ codes per clip + captions (GPT training)",
                    inputs={"tokens": "t2mgpt_tokens"}, build=_code_sample, tensors={"codes": ("int64", (None,))})
 
-VIEWS = {view.name: view for view in (HML263, ACTOR, ACTOR_HUMANACT12, ACTOR_UESTC, DSAG, DSAG_HA12, T2M_CODES)}
+VIEWS = {view.name: view for view in (HML263, ACTOR, ACTOR_HUMANACT12, ACTOR_UESTC, ACTOR_BABEL, DSAG, DSAG_HA12,
+                                      T2M_CODES)}
 # The DAG that builds each view's shards (export shards --view NAME reads that DAG's outputs).
 VIEW_DAGS = {"hml263": "humanml3d", "actor": "sources", "actor_humanact12": "sources", "actor_uestc": "sources",
+             "actor_babel": "sources",
              "dsag": "ntu_xpose", "dsag_ha12": "humanact12_xpose",
              "t2m_codes": "train_t2mgpt"}

@@ -37,6 +37,8 @@ def _checkpoint(args: argparse.Namespace, tmp: Path) -> Path:
                          f"(or pass --checkpoint)")
     record = outputs["*"]
     meta = record["meta"]
+    if meta.get("skipped"):
+        raise InputError(f"stage {stage!r} trained nothing: {meta['skipped']}")
     ckpt = {"kind": meta["kind"], "model": record_to_state(record), "config": meta["config"],
             "preset": meta["preset"], "step": meta["step"], **record_extras(record)}
     return save_checkpoint(tmp / "model.pt", ckpt)

@@ -12,7 +12,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+
+from pipeline import notice
 from stages.train_stages import materialise, trained_record
+
+
+def _untrained(shard_set: dict, kind: str) -> dict | None:
+    """A placeholder record (and a notice) when the view has no training samples: a DAG whose
+    optional dataset is not configured still runs; sampling from it names the reason."""
+    samples = shard_set["*"]["manifest"].get("samples", {})
+    if samples.get("train"):
+        return None
+    view = shard_set["*"]["manifest"]["dataset"]["view"]
+    reason = f"view {view!r} has no training samples (splits: {dict(sorted(samples.items()))}); nothing trained"
+    notice(reason)
+    return {"weights": np.zeros(0, np.uint8), "meta": {"kind": kind, "skipped": reason}}
 
 
 @dataclass(frozen=True)
@@ -28,6 +43,9 @@ def train_umcvae_stage(shards: Any, shard_set: dict, params: UMCVAETrainParams) 
     """UM-CVAE on an ``actor_*`` view (the FiLM bank is kept with the weights)."""
     from stages.training.umcvae import train_umcvae
 
+    empty = _untrained(shard_set, "umcvae")
+    if empty is not None:
+        return empty
     with tempfile.TemporaryDirectory(prefix="umcvae_") as tmp:
         data = materialise(shards, shard_set["*"], Path(tmp) / "shards")
         result = train_umcvae(data, Path(tmp) / "run", preset=params.preset, max_steps=params.max_steps,
@@ -49,6 +67,9 @@ def train_dsag_stage(shards: Any, shard_set: dict, params: DSAGTrainParams) -> d
     """DSAG on a ``dsag*`` view."""
     from stages.training.dsag import train_dsag
 
+    empty = _untrained(shard_set, "dsag")
+    if empty is not None:
+        return empty
     with tempfile.TemporaryDirectory(prefix="dsag_") as tmp:
         data = materialise(shards, shard_set["*"], Path(tmp) / "shards")
         result = train_dsag(data, Path(tmp) / "run", preset=params.preset, max_steps=params.max_steps,

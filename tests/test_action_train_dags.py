@@ -63,6 +63,11 @@ def test_train_umcvae_dag_keeps_the_film_bank_and_samples(tmp_path: Path):
     bank = record_extras(record)["bank"]
     assert record["meta"]["kind"] == "umcvae" and bank["gamma"].shape[0] == len(bank["keys"]) > 0
     assert "no-op" in mp("-C", str(tmp_path), "run").stdout
+    babel = Workspace.open(tmp_path).read_outputs("umcvae_babel")["*"]  # BABEL not configured: skipped
+    assert "no training samples" in babel["meta"]["skipped"]
+    refused = mp("-C", str(tmp_path), "sample", "umcvae", "--stage", "umcvae_babel", "--action", "0",
+                 "-o", str(tmp_path / "b.npy"), check=False)
+    assert refused.returncode != 0 and "trained nothing" in refused.stderr
     label = int(bank["labels"][0])
     out = tmp_path / "s.npy"
     mp("-C", str(tmp_path), "sample", "umcvae", "--action", str(label), "-o", str(out))
@@ -77,7 +82,7 @@ def test_train_umcvae_dag_keeps_the_film_bank_and_samples(tmp_path: Path):
 def test_train_dsag_dag_trains_on_ntu_xpose_and_samples_two_persons(tmp_path: Path):
     mp("synth", "--out", str(tmp_path / "raw"), "--sources", "xpose", "--clips", "12", "--seed", "3")
     (tmp_path / "pipeline.toml").write_text(DSAG_TOML)
-    mp("-C", str(tmp_path), "run", check=False)  # HumanAct12-Xpose is not configured here
+    mp("-C", str(tmp_path), "run")  # HumanAct12-Xpose is not configured here: its trainer is skipped
     record = Workspace.open(tmp_path).read_outputs("dsag_ntu")["*"]
     assert record["meta"]["kind"] == "dsag" and record["meta"]["preset"] == "tiny"
     labels = sorted({s["meta"]["label"] for s in Workspace.open(tmp_path).read_outputs("ntu_xpose_dsag").values()})
@@ -85,3 +90,24 @@ def test_train_dsag_dag_trains_on_ntu_xpose_and_samples_two_persons(tmp_path: Pa
     mp("-C", str(tmp_path), "sample", "dsag", "--action", str(labels[0]), "-o", str(out))
     joints = np.load(out)
     assert joints.shape[1:] == (2, 52, 3) and 1 <= joints.shape[0] <= 64 and np.isfinite(joints).all()
+
+
+def test_babel_segments_view_trains_umcvae(tmp_path: Path):
+    mp("synth", "--out", str(tmp_path / "raw"), "--sources", "amass", "babel", "--clips", "6", "--seed", "4")
+    (tmp_path / "raw" / "none").mkdir()
+    toml = ["[run]", 'dag = "train_umcvae"', "[executor]", 'kind = "serial"']
+    for name, path in {"ntu": "none", "humanact12": "none", "humanact12_actor": "none", "uestc": "none",
+                       "uestc_names": "none", "uestc_frames": "none", "uestc_classes": "none", "amass": "amass",
+                       "babel": "babel/babel_v1.0_release", "babel_labels": "babel"}.items():
+        toml += [f"[sources.{name}]", f'path = "raw/{path}"']
+    toml += ["[params.umcvae_babel]", "max_steps = 5", "batch_size = 4"]
+    (tmp_path / "pipeline.toml").write_text("\n".join(toml) + "\n")
+    mp("-C", str(tmp_path), "run", check=False)  # HumanAct12 / UESTC trainers are skipped (no files)
+    w = Workspace.open(tmp_path)
+    samples = w.read_outputs("actor_babel_samples")
+    assert samples and all(s["meta"]["label_space"].startswith("babel") for s in samples.values())
+    first = samples[sorted(samples)[0]]
+    assert first["rot6d"].shape[1:] == (24, 6) and first["meta"]["fps"] == 30.0
+    np.testing.assert_allclose(first["rot6d"][:, 22:], np.tile([1, 0, 0, 0, 1, 0], (len(first["rot6d"]), 2, 1)))
+    record = w.read_outputs("umcvae_babel")["*"]
+    assert record["meta"].get("skipped") is None and record["meta"]["kind"] == "umcvae"

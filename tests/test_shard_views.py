@@ -25,7 +25,8 @@ def test_target_bytes_keeps_at_least_one_sample_per_shard():
 def test_views_declare_the_tensors_they_build():
     from dags.views import VIEWS
 
-    assert set(VIEWS) == {"hml263", "actor", "actor_humanact12", "actor_uestc", "dsag", "dsag_ha12", "t2m_codes"}
+    assert set(VIEWS) == {"hml263", "actor", "actor_humanact12", "actor_uestc", "actor_babel", "dsag", "dsag_ha12",
+                          "t2m_codes"}
     for view in VIEWS.values():
         d = view.descriptor()
         assert d["view"] == view.name and set(d["tensors"]) == set(view.tensors)

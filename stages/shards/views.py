@@ -90,6 +90,39 @@ def actor_uestc_sample(uestc: dict) -> tuple[str, dict, dict] | None:
     return actor_sample(None, uestc)
 
 
+BABEL_FPS = 30.0  # ACTOR-style BABEL clips at 30 fps [I: the UM-CVAE BABEL loader was not read]
+
+
+def actor_babel_sample(segment: dict) -> tuple[str, dict, dict] | None:
+    """A BABEL segment clip (``babel_segments``; BABEL-60 with ``[params.babel_segments] subset =
+    "babel60"``) in the ACTOR representation: the 22 SMPL+H body rotations plus identity rows for
+    SMPL's two hand joints (22, 23) [I], resampled to 30 fps by a whole-frame step, translation from
+    frame 0 in the AMASS z-up world, label ``y`` = the segment's BABEL class id."""
+    from schemas.clip import ClipRecord
+    from schemas.rotations import SixDConvention, matrix_to_axis_angle, matrix_to_rot6d
+
+    record = ClipRecord.from_record(segment)
+    label = next((lab for lab in record.labels if lab["space"].startswith("babel")), None)
+    if label is None or record.rotations is None:
+        return None
+    step = max(1, int(round(float(record.fps) / BABEL_FPS)))
+    body = record.rotations[0, ::step, :22].astype(np.float64)
+    R = np.concatenate([body, np.broadcast_to(np.eye(3), (body.shape[0], 2, 3, 3))], axis=1)
+    T = R.shape[0]
+    root = (record.root[0] if record.root is not None else record.joints[0, :, 0])[::step]
+    babel = record.source_meta.get("babel", {})
+    split = "val" if "val" in str(babel.get("file", "")) else "train"
+    meta = {"clip_id": record.clip_id, "length": T, "fps": float(record.fps) / step, "y": int(label["id"]),
+            "labels": record.labels, "label_space": label["space"], "source": record.source, "split": split,
+            "rot6d": "rows (PyTorch3D matrix_to_rotation_6d; ACTOR, UM-CVAE)", "translation": "relative to frame 0",
+            "frame": record.frame, "captions": [{"text": babel.get("raw_label", ""), "start": 0.0, "end": 0.0}],
+            "provenance": record.provenance}
+    return split, {"rot6d": np.asarray(matrix_to_rot6d(R, SixDConvention.ROWS).data, np.float32),
+                   "poses": matrix_to_axis_angle(R).reshape(T, -1).astype(np.float32),
+                   "translation": (root - root[:1]).astype(np.float32),
+                   "joints3d": record.joints[0, ::step, :22].astype(np.float32)}, meta
+
+
 # -- dsag: DSAG (52 joints, interleaved-column 6D, root residual, wrists, length code) ------------
 
 def dsag_sample(dsag: dict) -> tuple[str, dict, dict] | None:
