@@ -2,7 +2,8 @@
 
 Checkpoints come from files written by ``motionpipe train umcvae|dsag`` (``--checkpoint``) or from a
 workspace stage of ``train_umcvae`` / ``train_dsag`` (``--stage``, default ``umcvae_humanact12`` /
-``dsag_ntu``). ``--action`` is the class id in the training view's label space.
+``dsag_ntu``). ``--action`` is the class id in the training view's label space, or the class's name
+(looked up in the view's samples).
 """
 
 from __future__ import annotations
@@ -58,9 +59,52 @@ def _save(target: Path, arrays: dict[str, np.ndarray]) -> list[str]:
     return written
 
 
+_VIEW_OF_STAGE = {"umcvae_humanact12": "actor_humanact12", "umcvae_uestc": "actor_uestc",
+                  "umcvae_babel": "actor_babel", "dsag_ntu": "dsag", "dsag_humanact12": "dsag_ha12"}
+
+
+def _label_names(args: argparse.Namespace) -> dict[str, int]:
+    """Class name (lower case) -> id in the training view's label space, from the view's samples."""
+    from pipeline.workspace import Workspace
+
+    stage = args.stage or _DEFAULT_STAGE[args.model]
+    view = _VIEW_OF_STAGE.get(stage)
+    if view is None:
+        return {}
+    names: dict[str, int] = {}
+    for sample in Workspace.open(args.workspace).read_outputs(f"{view}_samples").values():
+        meta = sample["meta"]
+        if "action" in meta and meta.get("dataset", meta.get("source")) == "ntu":  # DSAG layout of NTU
+            from stages.readers.ntu_naming import class_name
+
+            names[class_name(int(meta["action"])).lower()] = int(meta["y"])
+        space = meta.get("label_space")
+        if isinstance(space, dict):  # the Xpose DSAG layout: {"space": "coarse0" | "fine0" | ...}
+            space = {"coarse0": "humanact12_coarse", "fine0": "humanact12_fine"}.get(space.get("space"))
+        for label in meta.get("labels") or []:
+            if label.get("space") == space:
+                names[str(label["name"]).lower()] = int(meta["y"])
+    return names
+
+
+def resolve_action(args: argparse.Namespace) -> int:
+    """``--action`` as a class id, or a class name looked up in the training view's samples."""
+    text = str(args.action).strip()
+    if text.lstrip("-").isdigit():
+        return int(text)
+    if args.checkpoint:
+        raise InputError(f"sample {args.model}: with --checkpoint, --action must be a class id, not {text!r}")
+    names = _label_names(args)
+    if text.lower() not in names:
+        known = ", ".join(sorted(names)[:20]) or "none found"
+        raise InputError(f"sample {args.model}: no class named {text!r} in the training view (known: {known})")
+    return names[text.lower()]
+
+
 def cmd_sample_action(args: argparse.Namespace) -> int:
     if args.action is None:
-        raise InputError(f"sample {args.model}: --action ID is required")
+        raise InputError(f"sample {args.model}: --action ID_OR_NAME is required")
+    args.action = resolve_action(args)
     with tempfile.TemporaryDirectory(prefix=f"sample_{args.model}_") as tmp:
         path = _checkpoint(args, Path(tmp))
         try:
@@ -88,7 +132,8 @@ def cmd_sample_action(args: argparse.Namespace) -> int:
 
 def add_arguments(p: Any) -> None:
     """The ``sample`` options of the action-conditioned models."""
-    p.add_argument("--action", type=int, metavar="ID", help="umcvae, dsag: the class id (the view's label space)")
+    p.add_argument("--action", metavar="ID_OR_NAME",
+                   help="umcvae, dsag: the class id in the training view's label space, or its name (e.g. walk)")
     p.add_argument("--interpolate", type=int, nargs=2, metavar=("A", "B"),
                    help="umcvae: mix two FiLM bank rows of the class")
     p.add_argument("--weights", type=float, nargs=2, metavar=("WA", "WB"), help="umcvae: weights of A and B")

@@ -73,6 +73,14 @@ def test_train_umcvae_dag_keeps_the_film_bank_and_samples(tmp_path: Path):
     mp("-C", str(tmp_path), "sample", "umcvae", "--action", str(label), "-o", str(out))
     joints = np.load(out)
     assert joints.ndim == 3 and joints.shape[1:] == (24, 3) and np.isfinite(joints).all()
+    names = {lab["name"]: lab["id"] for smp in Workspace.open(tmp_path).read_outputs("actor_humanact12_samples").values()
+             for lab in smp["meta"]["labels"]}
+    name = next(n for n, i in names.items() if i == label)
+    by_name = tmp_path / "n.npy"
+    mp("-C", str(tmp_path), "sample", "umcvae", "--action", name, "-o", str(by_name))
+    assert np.array_equal(np.load(by_name), joints)  # the same class, the same seed
+    unknown = mp("-C", str(tmp_path), "sample", "umcvae", "--action", "no_such_class", "-o", str(by_name), check=False)
+    assert unknown.returncode != 0 and "no class named" in unknown.stderr
     mixed = tmp_path / "m.npy"
     mp("-C", str(tmp_path), "sample", "umcvae", "--action", str(label), "--interpolate", "0", "0",
        "--weights", "1", "0", "-o", str(mixed))

@@ -133,4 +133,8 @@ def dsag_sample(dsag: dict) -> tuple[str, dict, dict] | None:
                    "y": int(meta["label"]), "label_space": meta["label_space"], "split": meta["split"],
                    "source": meta["dataset"], "rot6d": "interleaved_columns (DSAG rotmat_to_rot6d)",
                    "frame": meta["frame"], "provenance": {"sources": meta.get("sources", []), "rest": meta.get("rest")}}
+    if "action" in meta:
+        sample_meta["action"] = int(meta["action"])  # the NTU class id (1-based)
+    if meta.get("labels"):
+        sample_meta["labels"] = meta["labels"]
     return meta["split"], tensors, sample_meta
