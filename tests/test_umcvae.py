@@ -7,6 +7,9 @@ except the ``paper`` shape and parameter checks, which run on torch's ``meta`` d
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +25,7 @@ from stages.shards.format import encode_sample, write_shard, write_shard_set
 from stages.training.umcvae import (bank_rows, load_umcvae_checkpoint, model_from_checkpoint, sample_umcvae,
                                     train_umcvae, umcvae_loss)
 
+REPO = Path(__file__).resolve().parent.parent
 ACTOR_VIEW = {"view": "actor", "version": "1",
               "tensors": {"rot6d": {"dtype": "float32", "shape": [None, 24, 6]},
                           "translation": {"dtype": "float32", "shape": [None, 3]}}}
@@ -265,3 +269,54 @@ def test_film_bank_per_class_and_interpolation(actor_shards, tmp_path):
     assert out.shape == (3, 25, 6, 16) and joints.shape == (3, 16, 24, 3)
     assert np.all(np.isfinite(joints))
     assert np.allclose(joints[:, :, 0], out[:, 24, :3].transpose(0, 2, 1), atol=1e-5)  # root = translation row
+
+
+# -- DDP -------------------------------------------------------------------------------------------------
+
+# every dropout off, so that the masks (drawn per rank) cannot differ from one process's
+_NO_DROPOUT = {"gcn_dropout": 0.0, "gating_dropout": 0.0, "film_dropout": 0.0, "pe_dropout": 0.0}
+_DDP_RUN = dict(preset="tiny", max_steps=4, batch_size=4, seed=5, log_every=1, bank_size=2,
+                model_overrides=_NO_DROPOUT, **QUIET)
+_WORKER = """
+import sys
+sys.path.insert(0, {repo!r})
+import torch
+torch.set_num_threads(1)
+from stages.training.umcvae import train_umcvae
+train_umcvae(sys.argv[1], sys.argv[2], **{kw!r})
+"""
+
+
+def test_ddp_two_gloo_processes_equal_one_process(actor_shards, tmp_path):
+    script = tmp_path / "worker.py"
+    script.write_text(_WORKER.format(repo=str(REPO), kw=_DDP_RUN))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    for k in ("WORLD_SIZE", "RANK", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
+        env.pop(k, None)
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2", str(script),
+           str(actor_shards), str(tmp_path / "ddp")]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=REPO, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    single = train_umcvae(actor_shards, tmp_path / "one", **_DDP_RUN)
+    ddp = tmp_path / "ddp"
+    assert json.loads((ddp / "run.json").read_text())["world_size"] == 2
+    assert len(_losses(ddp / "metrics.jsonl")) == 4  # rank 0 alone writes
+    curves = [[[json.loads(ln)[k] for ln in (m / "metrics.jsonl").read_text().splitlines()]
+               for k in ("loss", "rc", "rcxyz", "kl")] for m in (ddp, single.out_dir)]
+    np.testing.assert_allclose(curves[0][0], curves[1][0], rtol=1e-5)
+    np.testing.assert_allclose(curves[0][1:], curves[1][1:], rtol=1e-4)  # kl: the sum over the global batch
+    a, b = load_umcvae_checkpoint(ddp / "last.pt"), load_umcvae_checkpoint(single.last)
+    assert a["world_size"] == 2 and a["step"] == b["step"] == 4
+    # weights and BatchNorm running statistics (global-batch statistics) follow one process's; the conv
+    # biases in front of a BatchNorm have no true gradient, so Adam turns float noise into lr-sized
+    # steps there (and into the running means that absorb them)
+    for k, v in b["model"].items():
+        loose = k.endswith(("tcn.0.bias", "residual.0.bias", "running_mean"))
+        assert torch.allclose(a["model"][k].double(), v.double(), atol=2e-2 if loose else 1e-3), k
+    # rank 0's bank is the final model's (eval mode, centre crops)
+    from stages.training.umcvae import ActorClips, film_bank
+
+    bank = film_bank(model_from_checkpoint(a), ActorClips(actor_shards, 16, seed=5), per_class=2, seed=5)
+    assert a["bank"]["keys"] == bank["keys"] == b["bank"]["keys"] == ["clip000", "clip001", "clip004", "clip005"]
+    for k in ("gamma", "beta"):
+        assert torch.allclose(a["bank"][k], bank[k], atol=1e-6), k

@@ -17,15 +17,23 @@ FiLM bank (§3.4): after training (and at every checkpoint) the gamma, beta of u
 stored with the checkpoint. Generation draws z ~ N(0, I) and a bank row of the requested class (or
 mixes two rows with weights (w_a, w_b)).
 
-Determinism: the batch of step ``s`` is a pure function of (seed, s) (per-epoch permutations), and
-torch's RNG is re-seeded from (seed, s) before every step, so a resumed run equals an uninterrupted
-one. Single process (no DDP).
+Determinism: the batch of step ``s`` is a pure function of (seed, s) (per-epoch permutations,
+:class:`stages.training.t2mgpt._StepBatches`), the reparameterisation noise of step ``s`` is drawn for
+the whole global batch from (seed, s), and torch's RNG (dropout) is re-seeded from (seed, s, rank)
+before every step, so a resumed run equals an uninterrupted one.
+
+Distributed as :mod:`stages.training.t2mgpt` (``torchrun``: ``_setup`` initialises ``gloo`` / ``nccl``):
+rank ``r`` of ``W`` takes rows ``[r B/W, (r+1) B/W)`` of the global batch and its rows of the noise;
+the model runs in ``DistributedDataParallel`` (``find_unused_parameters``: the released layout has
+unused parameters); BatchNorm statistics are summed over the ranks (so every rank normalises with the
+global batch's statistics and holds the same running buffers); the summed KL is the local sum times
+``W``. So W ranks follow one process's loss curve (dropout aside: its masks are per rank). Only rank
+0 builds the FiLM bank and writes checkpoints and metrics.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import random
@@ -36,7 +44,8 @@ from typing import Any
 import numpy as np
 
 from stages.training.checkpoint import rng_state, save_checkpoint
-from stages.training.t2mgpt import BEST, LAST, METRICS, RUN, TrainResult
+from stages.training.t2mgpt import (BEST, LAST, METRICS, RUN, TrainResult, _barrier, _Metrics, _Progress, _seed64,
+                                    _setup, _StepBatches)
 
 KIND = "umcvae"
 BANK_SIZE = 60
@@ -51,23 +60,6 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
              "bank_size": BANK_SIZE},
 }
 _CADENCE = ("max_steps", "log_every", "save_every")
-
-
-def _seed64(*parts: Any) -> int:
-    digest = hashlib.blake2b(repr(parts).encode(), digest_size=8, person=b"mp-umcvae-seed").digest()
-    return int.from_bytes(digest, "little") >> 1
-
-
-def _step_items(n: int, batch: int, seed: int, step: int) -> list[tuple[int, int]]:
-    """(epoch, index) of the samples of step ``step``: positions [s B, (s+1) B) of the concatenated
-    per-epoch permutations."""
-    out, perms = [], {}
-    for p in range(step * batch, (step + 1) * batch):
-        epoch, within = divmod(p, n)
-        if epoch not in perms:
-            perms[epoch] = np.random.default_rng([seed, epoch, 0xACD]).permutation(n)
-        out.append((epoch, int(perms[epoch][within])))
-    return out
 
 
 # -- data ---------------------------------------------------------------------------------------------
@@ -130,8 +122,10 @@ class ActorClips:
 # -- losses -------------------------------------------------------------------------------------------
 
 def umcvae_loss(out: dict, x, skeleton, *, lambda_kl: float, lambda_rc: float = 1.0, lambda_rcxyz: float = 1.0,
-                vertstrans: bool = False) -> tuple[Any, dict]:
-    """(mixed loss, {"rc", "rcxyz", "kl", "loss"}) (all frames valid: padding repeats frames)."""
+                vertstrans: bool = False, world: int = 1) -> tuple[Any, dict]:
+    """(mixed loss, {"rc", "rcxyz", "kl", "loss"}) (all frames valid: padding repeats frames).
+    ``world``: the batch is one of ``world`` equal rank parts; KL is the local sum times ``world``,
+    so its mean over the ranks is the global batch's sum."""
     import torch
     import torch.nn.functional as F
 
@@ -140,7 +134,7 @@ def umcvae_loss(out: dict, x, skeleton, *, lambda_kl: float, lambda_rc: float = 
     rc = F.mse_loss(out["output"], x)
     rcxyz = F.mse_loss(actor_joints(out["output"], skeleton, vertstrans), actor_joints(x, skeleton, vertstrans))
     mu, logvar = out["mu"], out["logvar"]
-    kl = -0.5 * torch.sum(1 + logvar - mu.pow(2) - logvar.exp())
+    kl = -0.5 * torch.sum(1 + logvar - mu.pow(2) - logvar.exp()) * world
     loss = lambda_rc * rc + lambda_rcxyz * rcxyz + lambda_kl * kl
     return loss, {"rc": rc.detach(), "rcxyz": rcxyz.detach(), "kl": kl.detach(), "loss": loss.detach()}
 
@@ -253,8 +247,6 @@ def train_umcvae(shards: str | os.PathLike, out: str | os.PathLike, *, preset: s
                 "log_every": log_every, "save_every": save_every, "vertstrans": vertstrans, "bank_size": bank_size,
                 "num_classes": num_classes, "model_overrides": overrides or None}
     train, ckpt = _resolve(preset, explicit, out, resume, seed)
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError("device 'cuda' requested but torch.cuda.is_available() is False")
     frames = int(dict(train.get("model_overrides") or {}).get("num_frames", PRESETS[preset].num_frames))
     clips = ActorClips(shards, frames, seed)
     classes = int(train["num_classes"]) if train.get("num_classes") else int(clips.labels.max()) + 1
@@ -265,10 +257,14 @@ def train_umcvae(shards: str | os.PathLike, out: str | os.PathLike, *, preset: s
     skeleton = default_skeleton()
     out.mkdir(parents=True, exist_ok=True)
 
+    B = int(train["batch_size"])
+    d = _setup(device)
+    if B % d.world:
+        raise ValueError(f"batch_size {B} is not divisible by the {d.world} ranks")
     torch.manual_seed(seed)
     random.seed(seed)
     np.random.seed(seed % (1 << 32))
-    model = UMCVAE(cfg).to(device)
+    model = UMCVAE(cfg).to(d.device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=float(train["lr"]), weight_decay=float(train["weight_decay"]))
     start = 0
     if ckpt is not None:
@@ -277,82 +273,150 @@ def train_umcvae(shards: str | os.PathLike, out: str | os.PathLike, *, preset: s
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         start = int(ckpt["step"])
+    net = _with_noise(model)
+    if d.world > 1:
+        from torch.nn.parallel import DistributedDataParallel
+
+        _sync_batchnorm(model)
+        ids = [torch.device(d.device).index] if d.device.startswith("cuda") else None
+        # ranks hold identical BN buffers by construction (global statistics): no broadcasting
+        net = DistributedDataParallel(net, device_ids=ids, find_unused_parameters=True, broadcast_buffers=False)
     total = int(train["max_steps"])
-    (out / RUN).write_text(json.dumps({"kind": KIND, "preset": preset, "config": config, "train": train,
-                                       "seed": seed, "shards": str(shards)}, indent=1, sort_keys=True) + "\n")
-    _trim_metrics(out / METRICS, start if ckpt is not None else None)
-    bar = _progress(progress, start, total)
-    B = int(train["batch_size"])
+    if d.main:
+        (out / RUN).write_text(json.dumps({"kind": KIND, "preset": preset, "config": config, "train": train,
+                                           "seed": seed, "shards": str(shards), "world_size": d.world},
+                                          indent=1, sort_keys=True) + "\n")
+    metrics = _Metrics(out, d.main, start if ckpt is not None else None, tensorboard=False)
+    bar = _Progress(progress and d.main, KIND, start, total)
     weights = {k: train[k] for k in ("lambda_kl", "lambda_rc", "lambda_rcxyz", "vertstrans")}
+    order = _StepBatches(len(clips), B, seed, d.rank, d.world)
+    lo, hi = d.rank * (B // d.world), (d.rank + 1) * (B // d.world)
 
     def save(step: int) -> None:
-        bank = film_bank(model, clips, per_class=int(train["bank_size"]), seed=seed)
-        save_checkpoint(out / LAST, {"kind": KIND, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                                     "step": step, "config": config, "preset": preset, "train": train, "seed": seed,
-                                     "rng": rng_state(), "bank": bank, "world_size": 1})
+        if d.main:  # the bank: eval mode, no collectives, the same model on every rank
+            bank = film_bank(model, clips, per_class=int(train["bank_size"]), seed=seed)
+            save_checkpoint(out / LAST, {"kind": KIND, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                                         "step": step, "config": config, "preset": preset, "train": train, "seed": seed,
+                                         "rng": rng_state(), "bank": bank, "world_size": d.world})
+        _barrier(d)
 
     sums: dict[str, Any] = {}
     count, tick, tick_step = 0, time.perf_counter(), start
     try:
         for step in range(start, total):
-            items = _step_items(len(clips), B, seed, step)
-            x = torch.from_numpy(np.stack([clips.item(e, i) for e, i in items])).to(device)
-            y = torch.from_numpy(clips.labels[[i for _, i in items]]).to(device)
-            torch.manual_seed(_seed64(seed, step, "torch"))
-            model.train()
-            result = model(x, y)
-            loss, parts = umcvae_loss(result, x, skeleton, **weights)
+            items = order.local_items(step)
+            x = torch.from_numpy(np.stack([clips.item(e, i) for e, i in items])).to(d.device)
+            y = torch.from_numpy(clips.labels[[i for _, i in items]]).to(d.device)
+            noise = torch.randn(B, cfg.latent_dim, generator=torch.Generator().manual_seed(_seed64(seed, step, "z")))
+            torch.manual_seed(_seed64(seed, step, d.rank, "torch"))
+            net.train()
+            result = net(x, y, noise[lo:hi].to(d.device))
+            loss, parts = umcvae_loss(result, x, skeleton, world=d.world, **weights)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
             for k, v in parts.items():
-                sums[k] = sums.get(k, 0.0) + float(v)
+                sums[k] = sums[k] + v if k in sums else v.clone()
             count += 1
             done = step + 1
             if done % int(train["log_every"]) == 0 or done == total:
+                names = sorted(sums)
+                vec = torch.stack([sums[k].double() for k in names]) / count
+                if d.world > 1:
+                    import torch.distributed as dist
+
+                    dist.all_reduce(vec)
+                    vec /= d.world
+                values = dict(zip(names, vec.tolist()))
                 now = time.perf_counter()
                 speed = (done - tick_step) / max(now - tick, 1e-9)
-                entry = {"step": done, "split": "train", "lr": float(train["lr"]), "it_s": speed,
-                         **{k: v / count for k, v in sorted(sums.items())}}
-                with open(out / METRICS, "a") as f:
-                    f.write(json.dumps(entry, sort_keys=True) + "\n")
-                if bar is not None:
-                    bar.update(bar.task_ids[0], completed=done, loss=f"{entry['loss']:.4f}")
+                metrics.write({"step": done, "split": "train", "lr": float(train["lr"]), "it_s": speed, **values})
+                bar.update(done, values["loss"], speed)
                 sums, count, tick, tick_step = {}, 0, now, done
-            elif bar is not None:
-                bar.update(bar.task_ids[0], completed=done)
+            else:
+                bar.update(done)
             if done % int(train["save_every"]) == 0 or done == total:
                 save(done)
         if ckpt is None and total == 0:
             save(0)
     finally:
-        if bar is not None:
-            bar.stop()
+        bar.close()
+        metrics.close()
     best = out / BEST
     return TrainResult(out_dir=out, steps=max(start, total), last=out / LAST, best=best if best.exists() else None,
                        metrics=out / METRICS)
 
 
-def _trim_metrics(path: Path, resume_step: int | None) -> None:
-    """Fresh run: empty the file; resume: keep the entries up to the checkpoint's step."""
-    if resume_step is None or not path.exists():
-        path.write_text("")
-        return
-    kept = [ln + "\n" for ln in path.read_text().splitlines()
-            if ln.strip() and json.loads(ln).get("step", 0) <= resume_step]
-    path.write_text("".join(kept))
+# -- distributed pieces ---------------------------------------------------------------------------------
+
+def _with_noise(model):
+    """A module whose ``forward(x, y, noise)`` is ``model(x, y)`` with the reparameterisation noise
+    given (so that it can be one draw for the global batch, sliced per rank)."""
+    import torch
+
+    class WithNoise(torch.nn.Module):
+        def __init__(self, inner):
+            super().__init__()
+            self.inner = inner
+
+        def forward(self, x, y, noise):  # UMCVAE.forward with z = mu + std * noise
+            out = self.inner.encoder(x, y)
+            out["z"] = out["mu"] + torch.exp(0.5 * out["logvar"]) * noise
+            mask = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool, device=x.device)
+            out["output"] = self.inner.decoder(out["z"], out["gamma"], out["beta"], mask)
+            return out
+
+    return WithNoise(model)
 
 
-def _progress(enabled: bool, start: int, total: int):
-    if not enabled:
-        return None
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+def _sync_batchnorm(model) -> None:
+    """Make every ``BatchNorm`` of ``model`` normalise (in training) with the statistics of the whole
+    global batch, summed over the ranks with differentiable all-reduces (works with ``gloo`` on CPU,
+    unlike ``torch.nn.SyncBatchNorm``); running buffers update as one process's would."""
+    import torch
 
-    bar = Progress(TextColumn("[bold]umcvae"), BarColumn(), MofNCompleteColumn(), TextColumn("loss {task.fields[loss]}"),
-                   TimeRemainingColumn())
-    bar.start()
-    bar.add_task("umcvae", total=total, completed=start, loss="-")
-    return bar
+    class SumOverRanks(torch.autograd.Function):
+        @staticmethod
+        def forward(ctx, t):
+            import torch.distributed as dist
+
+            t = t.clone()
+            dist.all_reduce(t)
+            return t
+
+        @staticmethod
+        def backward(ctx, grad):
+            import torch.distributed as dist
+
+            grad = grad.clone()
+            dist.all_reduce(grad)
+            return grad
+
+    def forward(bn, x):
+        if not bn.training:
+            return type(bn).forward(bn, x)
+        import torch.distributed as dist
+
+        dims = [0, *range(2, x.ndim)]
+        n = float(x.numel() // x.shape[1] * dist.get_world_size())  # equal rank parts
+        mean = SumOverRanks.apply(x.sum(dims)) / n
+        shape = [1, -1] + [1] * (x.ndim - 2)
+        centred = x - mean.reshape(shape)
+        var = SumOverRanks.apply(centred.pow(2).sum(dims)) / n
+        if bn.track_running_stats:
+            with torch.no_grad():
+                bn.num_batches_tracked += 1
+                m = 1.0 / float(bn.num_batches_tracked) if bn.momentum is None else bn.momentum
+                bn.running_mean.mul_(1 - m).add_(mean.detach(), alpha=m)
+                bn.running_var.mul_(1 - m).add_(var.detach() * (n / (n - 1)), alpha=m)
+        out = centred * torch.rsqrt(var + bn.eps).reshape(shape)
+        if bn.affine:
+            out = out * bn.weight.reshape(shape) + bn.bias.reshape(shape)
+        return out
+
+    for module in model.modules():
+        if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
+            module.forward = forward.__get__(module)
 
 
 # -- generation ---------------------------------------------------------------------------------------
