@@ -222,3 +222,62 @@ def test_schedules():
         TD.kl_weight(0, 1, "linear")
     assert TD.leg_class_indices({"dataset": "ntu", "class_list": "released94", "space": "position0"}) == (
         23, 25, 87, 88, 90)
+
+
+# -- distributed -----------------------------------------------------------------------------------------
+
+_DDP_WORKER = """
+import sys
+import torch
+torch.set_num_threads(1)
+sys.path.insert(0, {repo!r})
+from stages.training.dsag import train_dsag
+shards, out = sys.argv[1:3]
+train_dsag(shards, out, preset="tiny", max_steps=4, batch_size=4, seed=7, progress=False, log_every=1)
+"""
+
+
+def test_ddp_two_gloo_processes_equal_one_process(tmp_path):
+    """2 gloo ranks x 2 clips == 1 process x 4 clips: the BatchNorms see the global batch, the masked
+    L1s divide by the global mask count, the reparameterisation noise is the global draw's rows.
+
+    Exact (float32 rounding) at step 1; later steps drift: Adam's first update is lr * g / (|g| + 1e-8),
+    so parameter elements whose gradient is within rounding noise of 0 (e.g. conv biases in front of a
+    BatchNorm, true gradient 0) move by a random +-lr, differently in 1 and 2 processes. Measured (seeds
+    7, 11): step 1 <= 6e-7 relative on every part, step 2 loss <= 3.2e-6, steps 3-4 loss <= 1.4e-3.
+    Before global BatchNorm/masks/noise the step-1 loss was 6.3e-3 off."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parent.parent
+    shards = _write_shards(tmp_path / "shards", n=4)
+    script = tmp_path / "worker.py"
+    script.write_text(_DDP_WORKER.format(repo=str(repo)))
+    env = {k: v for k, v in os.environ.items() if k not in ("WORLD_SIZE", "RANK", "LOCAL_RANK", "MASTER_ADDR",
+                                                             "MASTER_PORT")}
+    env["OMP_NUM_THREADS"] = "1"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2", str(script),
+           str(shards), str(tmp_path / "ddp")]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=repo, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    one = TD.train_dsag(shards, tmp_path / "one", preset="tiny", max_steps=4, batch_size=4, seed=7,
+                        progress=False, log_every=1)
+    ddp = tmp_path / "ddp"
+    assert json.loads((ddp / "run.json").read_text())["world_size"] == 2
+    two, single = ([json.loads(s) for s in (d / "metrics.jsonl").read_text().splitlines()] for d in (ddp, one.out_dir))
+    assert len(two) == len(single) == 4
+    parts = ("loss", "l3d_body", "l3d_hand", "l6d_body", "l6d_hand", "leg6d", "root", "length", "kl")
+    for key in parts:  # step 1: same init, same global batch, same noise
+        assert two[0][key] == pytest.approx(single[0][key], rel=1e-5, abs=1e-9), key
+    assert two[1]["loss"] == pytest.approx(single[1]["loss"], rel=1e-4)  # after one global-batch update
+    np.testing.assert_allclose([r["loss"] for r in two], [r["loss"] for r in single], rtol=5e-3)
+    assert single[-1]["loss"] < single[0]["loss"]  # it trained
+    a = TD.load_dsag_checkpoint(ddp / "last.pt")["model"]
+    b = TD.load_dsag_checkpoint(one.last)["model"]
+    tracked = [k for k in a if k.endswith("num_batches_tracked")]
+    assert all(int(a[k]) == int(b[k]) for k in tracked) and {int(a[k]) for k in tracked} == {0, 4}  # 0: unused
+    var = [k for k in a if k.endswith("running_var")]
+    # global-batch statistics (values >= 0.65; measured <= 3.8e-3 relative after the drift of steps 3-4)
+    assert all(torch.allclose(a[k], b[k], rtol=1e-2) for k in var)

@@ -13,7 +13,11 @@ Adam (lr 1.5e-2, weight decay 1e-3), StepLR(20 epochs, 0.5) stepped per epoch wh
 
 Determinism and resume follow :mod:`stages.training.t2mgpt`: the batch of step ``s`` is a pure function
 of (seed, s) and torch is re-seeded from (seed, step) before every step, so a resumed run continues
-the same curve. DDP as there (``find_unused_parameters``: the released layout has unused modules).
+the same curve. DDP as there (``find_unused_parameters``: the released layout has unused modules),
+and W ranks compute what one process computes on the same global batch: the BatchNorms normalise with
+global-batch statistics (:func:`_sync_batchnorm`), the masked L1s divide by the global mask count
+(``dsag_loss(count=...)``) and the reparameterisation noise is rank ``r``'s rows of the step's global
+draw (:class:`_Noised`).
 """
 
 from __future__ import annotations
@@ -107,13 +111,16 @@ def root_mask(root):
     return t[None] < length[:, None]
 
 
-def _masked_l1(pred, target, mask):
+def _masked_l1(pred, target, mask, count=None):
     m = mask.to(pred.dtype).expand_as(pred)
-    return ((pred - target).abs() * m).sum() / (m.sum() + 1e-7)
+    n = m.sum() if count is None else count(m.sum().detach())
+    return ((pred - target).abs() * m).sum() / (n + 1e-7)
 
 
-def dsag_loss(out: dict, batch: dict, parents, kl_w: float) -> tuple[Any, dict]:
-    """The §2.3 total and its parts (detached) for model outputs ``out`` and a prepared ``batch``."""
+def dsag_loss(out: dict, batch: dict, parents, kl_w: float, count=None) -> tuple[Any, dict]:
+    """The §2.3 total and its parts (detached) for model outputs ``out`` and a prepared ``batch``.
+    ``count``: maps this batch's mask count to the masked L1s' divisor (None: itself; DDP: the mean
+    count over ranks, so the mean of the ranks' losses is the global batch's loss)."""
     import torch
 
     from stages.models.dsag import fk_torch, rot6d_to_matrix_torch
@@ -123,17 +130,17 @@ def dsag_loss(out: dict, batch: dict, parents, kl_w: float) -> tuple[Any, dict]:
     mask = batch["mask"][..., None, None]                                # (N, T, P, 1, 1)
     x, r6 = batch["x"], batch["rot6d"]
     parts = {
-        "l3d_body": _masked_l1(joints[..., :22, :], x[..., :22, :], mask),
-        "l3d_hand": _masked_l1(joints[..., 22:, :], x[..., 22:, :], mask),
-        "l6d_body": _masked_l1(out["body6d"], r6[..., :22, :], mask),
-        "l6d_hand": _masked_l1(out["hand6d"], r6[..., 22:, :], mask),
+        "l3d_body": _masked_l1(joints[..., :22, :], x[..., :22, :], mask, count),
+        "l3d_hand": _masked_l1(joints[..., 22:, :], x[..., 22:, :], mask, count),
+        "l6d_body": _masked_l1(out["body6d"], r6[..., :22, :], mask, count),
+        "l6d_hand": _masked_l1(out["hand6d"], r6[..., 22:, :], mask, count),
     }
     leg = list(LEG_JOINTS)
     m = mask.to(six.dtype).expand_as(out["body6d"][..., leg, :])
     per_sample = ((out["body6d"][..., leg, :] - r6[..., leg, :]).abs() * m).sum((1, 2, 3, 4)) / (
         m.sum((1, 2, 3, 4)) + 1e-7)
     parts["leg6d"] = (per_sample * batch["leg"]).mean()
-    parts["root"] = _masked_l1(out["root"], batch["root"], batch["root_mask"][..., None])
+    parts["root"] = _masked_l1(out["root"], batch["root"], batch["root_mask"][..., None], count)
     parts["length"] = (out["length_code"] - batch["length_code"]).abs().mean()
     parts["kl"] = out["kl"]
     loss = (10 * (parts["l3d_body"] + 10 * parts["l6d_body"] + 10 * parts["leg6d"] + parts["l3d_hand"]
@@ -161,8 +168,87 @@ def prepare_batch(samples: list[dict], num_classes: int, legs: tuple[int, ...], 
             "leg": torch.tensor([float(i in legs) for i in idx], device=device)}
 
 
-def _forward(net, b: dict) -> dict:
-    return net(b["body_in"], b["hand_in"], b["y"], b["rot"], b["root"], b["length_code"], b["wrists"])
+def _forward(net, b: dict, eps) -> dict:
+    return net(b["body_in"], b["hand_in"], b["y"], b["rot"], b["root"], b["length_code"], b["wrists"], eps)
+
+
+def _noised(model):
+    """``model`` wrapped so that its forward takes the reparameterisation noise ``eps`` (N, latent)
+    as a last argument (DSAG.forward draws its own; the same computation otherwise)."""
+    import torch
+
+    from stages.models.dsag import gaussian_parameters, log_normal, log_normal_mixture
+
+    class _Noised(torch.nn.Module):
+        def __init__(self, inner):
+            super().__init__()
+            self.inner = inner
+
+        def forward(self, body6d, hand6d, y_onehot, rot, root, length_code, wrists, eps) -> dict:
+            m, n = self.inner, body6d.shape[0]
+            feats = torch.cat([m.encode_body(body6d).reshape(n, -1), m.encode_hand(hand6d).reshape(n, -1),
+                               m.encode_root(root), m.encode_wrists(wrists), m.encode_length(length_code),
+                               rot, y_onehot], 1)
+            mean, var = gaussian_parameters(m.hidden2latent(feats), dim=1)
+            z = mean + var.sqrt() * eps
+            pm, pv = m.prior()
+            kl = (log_normal(z, mean, var) - log_normal_mixture(z, pm, pv)).mean()
+            return {**m.decode(z, rot, y_onehot), "kl": kl, "z": z}
+
+    return _Noised(model)
+
+
+def _sync_batchnorm(model) -> None:
+    """Make every BatchNorm of ``model`` normalise (and update its running statistics) with the
+    statistics of the global batch over all ranks (equal local batches), differentiably.
+    ``nn.SyncBatchNorm`` does this on GPUs only; this works with gloo on CPU too. Patches the
+    instances' ``forward``; eval mode is unchanged."""
+    import torch
+    import torch.distributed as dist
+    from torch import nn
+
+    class _Sum(torch.autograd.Function):
+        """All-reduce (sum) over ranks; the gradient is summed over ranks too."""
+
+        @staticmethod
+        def forward(ctx, t):
+            t = t.clone()
+            dist.all_reduce(t)
+            return t
+
+        @staticmethod
+        def backward(ctx, grad):
+            grad = grad.clone()
+            dist.all_reduce(grad)
+            return grad
+
+    for bn in model.modules():
+        if isinstance(bn, nn.modules.batchnorm._BatchNorm):
+            bn.forward = _global_batchnorm(bn, bn.forward, _Sum.apply, dist.get_world_size())
+
+
+def _global_batchnorm(bn, local, all_reduce, world: int):
+    import torch
+
+    def forward(x):
+        if not bn.training:
+            return local(x)
+        dims = [0, *range(2, x.ndim)]
+        shape = [1, -1] + [1] * (x.ndim - 2)
+        n = x.numel() // x.shape[1] * world
+        mean = all_reduce(x.sum(dims)) / n
+        centred = x - mean.view(shape)
+        var = all_reduce((centred * centred).sum(dims)) / n   # biased, as BatchNorm normalises
+        if bn.track_running_stats:
+            with torch.no_grad():
+                bn.num_batches_tracked += 1
+                m = bn.momentum if bn.momentum is not None else 1.0 / float(bn.num_batches_tracked)
+                bn.running_mean.lerp_(mean.detach(), m)
+                bn.running_var.lerp_(var.detach() * (n / max(n - 1, 1)), m)
+        y = centred * torch.rsqrt(var.view(shape) + bn.eps)
+        return y * bn.weight.view(shape) + bn.bias.view(shape) if bn.affine else y
+
+    return forward
 
 
 # -- checkpoints ----------------------------------------------------------------------------------------
@@ -280,12 +366,21 @@ def train_dsag(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str
         scheduler.load_state_dict(ckpt["scheduler"])
         start = int(ckpt["step"])
         set_rng_state(ckpt["rng"])
-    net = model
+    net, mask_count = _noised(model), None
     if d.world > 1:
+        import torch.distributed as dist
         from torch.nn.parallel import DistributedDataParallel
 
+        _sync_batchnorm(model)
+
+        def mask_count(local):  # the mean mask count over ranks (a constant: no gradient)
+            total = local.clone()
+            dist.all_reduce(total)
+            return total / d.world
+
+        # ranks hold identical buffers by construction (global-batch BatchNorm): no buffer broadcast
         ids = [torch.device(d.device).index] if d.device.startswith("cuda") else None
-        net = DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
+        net = DistributedDataParallel(net, device_ids=ids, find_unused_parameters=True, broadcast_buffers=False)
     extra = {"rest": first["mean_pose"].float(), "view_rot": first["rot6d"][0, 0, 0].float(),
              "label_space": json.dumps(space, sort_keys=True), "steps_per_epoch": per_epoch}
     if d.main:
@@ -316,12 +411,14 @@ def train_dsag(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str
         it = batches()
         for step in range(start, total):
             b = prepare_batch(next(it), cfg.num_classes, legs, d.device)
-            torch.manual_seed(_seed64(seed, step, d.rank, "torch"))
+            # the global batch's noise (one draw per step, as one process draws it), this rank's rows
+            torch.manual_seed(_seed64(seed, step, 0, "torch"))
+            eps = torch.randn(B, cfg.latent_dim)[d.rank * (B // d.world):(d.rank + 1) * (B // d.world)]
             net.train()
             lr_now = optimizer.param_groups[0]["lr"]
             w = kl_weight(step, per_epoch, train["kl"], float(train["kl_weight"]), int(train["kl_cycles"]),
                           float(train["kl_ratio"]))
-            loss, parts = dsag_loss(_forward(net, b), b, parents, w)
+            loss, parts = dsag_loss(_forward(net, b, eps.to(d.device)), b, parents, w, mask_count)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
