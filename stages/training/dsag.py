@@ -15,7 +15,7 @@ Determinism and resume follow :mod:`stages.training.t2mgpt`: the batch of step `
 of (seed, s) and torch is re-seeded from (seed, step) before every step, so a resumed run continues
 the same curve. DDP as there (``find_unused_parameters``: the released layout has unused modules),
 and W ranks compute what one process computes on the same global batch: the BatchNorms normalise with
-global-batch statistics (:func:`_sync_batchnorm`), the masked L1s divide by the global mask count
+global-batch statistics (:func:`stages.training.distributed.sync_batchnorm`), the masked L1s divide by the global mask count
 (``dsag_loss(count=...)``) and the reparameterisation noise is rank ``r``'s rows of the step's global
 draw (:class:`_Noised`).
 """
@@ -198,59 +198,6 @@ def _noised(model):
     return _Noised(model)
 
 
-def _sync_batchnorm(model) -> None:
-    """Make every BatchNorm of ``model`` normalise (and update its running statistics) with the
-    statistics of the global batch over all ranks (equal local batches), differentiably.
-    ``nn.SyncBatchNorm`` does this on GPUs only; this works with gloo on CPU too. Patches the
-    instances' ``forward``; eval mode is unchanged."""
-    import torch
-    import torch.distributed as dist
-    from torch import nn
-
-    class _Sum(torch.autograd.Function):
-        """All-reduce (sum) over ranks; the gradient is summed over ranks too."""
-
-        @staticmethod
-        def forward(ctx, t):
-            t = t.clone()
-            dist.all_reduce(t)
-            return t
-
-        @staticmethod
-        def backward(ctx, grad):
-            grad = grad.clone()
-            dist.all_reduce(grad)
-            return grad
-
-    for bn in model.modules():
-        if isinstance(bn, nn.modules.batchnorm._BatchNorm):
-            bn.forward = _global_batchnorm(bn, bn.forward, _Sum.apply, dist.get_world_size())
-
-
-def _global_batchnorm(bn, local, all_reduce, world: int):
-    import torch
-
-    def forward(x):
-        if not bn.training:
-            return local(x)
-        dims = [0, *range(2, x.ndim)]
-        shape = [1, -1] + [1] * (x.ndim - 2)
-        n = x.numel() // x.shape[1] * world
-        mean = all_reduce(x.sum(dims)) / n
-        centred = x - mean.view(shape)
-        var = all_reduce((centred * centred).sum(dims)) / n   # biased, as BatchNorm normalises
-        if bn.track_running_stats:
-            with torch.no_grad():
-                bn.num_batches_tracked += 1
-                m = bn.momentum if bn.momentum is not None else 1.0 / float(bn.num_batches_tracked)
-                bn.running_mean.lerp_(mean.detach(), m)
-                bn.running_var.lerp_(var.detach() * (n / max(n - 1, 1)), m)
-        y = centred * torch.rsqrt(var.view(shape) + bn.eps)
-        return y * bn.weight.view(shape) + bn.bias.view(shape) if bn.affine else y
-
-    return forward
-
-
 # -- checkpoints ----------------------------------------------------------------------------------------
 
 def load_dsag_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
@@ -371,7 +318,9 @@ def train_dsag(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str
         import torch.distributed as dist
         from torch.nn.parallel import DistributedDataParallel
 
-        _sync_batchnorm(model)
+        from stages.training.distributed import sync_batchnorm
+
+        sync_batchnorm(model)
 
         def mask_count(local):  # the mean mask count over ranks (a constant: no gradient)
             total = local.clone()

@@ -277,7 +277,9 @@ def train_umcvae(shards: str | os.PathLike, out: str | os.PathLike, *, preset: s
     if d.world > 1:
         from torch.nn.parallel import DistributedDataParallel
 
-        _sync_batchnorm(model)
+        from stages.training.distributed import sync_batchnorm
+
+        sync_batchnorm(model)
         ids = [torch.device(d.device).index] if d.device.startswith("cuda") else None
         # ranks hold identical BN buffers by construction (global statistics): no broadcasting
         net = DistributedDataParallel(net, device_ids=ids, find_unused_parameters=True, broadcast_buffers=False)
@@ -367,56 +369,6 @@ def _with_noise(model):
             return out
 
     return WithNoise(model)
-
-
-def _sync_batchnorm(model) -> None:
-    """Make every ``BatchNorm`` of ``model`` normalise (in training) with the statistics of the whole
-    global batch, summed over the ranks with differentiable all-reduces (works with ``gloo`` on CPU,
-    unlike ``torch.nn.SyncBatchNorm``); running buffers update as one process's would."""
-    import torch
-
-    class SumOverRanks(torch.autograd.Function):
-        @staticmethod
-        def forward(ctx, t):
-            import torch.distributed as dist
-
-            t = t.clone()
-            dist.all_reduce(t)
-            return t
-
-        @staticmethod
-        def backward(ctx, grad):
-            import torch.distributed as dist
-
-            grad = grad.clone()
-            dist.all_reduce(grad)
-            return grad
-
-    def forward(bn, x):
-        if not bn.training:
-            return type(bn).forward(bn, x)
-        import torch.distributed as dist
-
-        dims = [0, *range(2, x.ndim)]
-        n = float(x.numel() // x.shape[1] * dist.get_world_size())  # equal rank parts
-        mean = SumOverRanks.apply(x.sum(dims)) / n
-        shape = [1, -1] + [1] * (x.ndim - 2)
-        centred = x - mean.reshape(shape)
-        var = SumOverRanks.apply(centred.pow(2).sum(dims)) / n
-        if bn.track_running_stats:
-            with torch.no_grad():
-                bn.num_batches_tracked += 1
-                m = 1.0 / float(bn.num_batches_tracked) if bn.momentum is None else bn.momentum
-                bn.running_mean.mul_(1 - m).add_(mean.detach(), alpha=m)
-                bn.running_var.mul_(1 - m).add_(var.detach() * (n / (n - 1)), alpha=m)
-        out = centred * torch.rsqrt(var + bn.eps).reshape(shape)
-        if bn.affine:
-            out = out * bn.weight.reshape(shape) + bn.bias.reshape(shape)
-        return out
-
-    for module in model.modules():
-        if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
-            module.forward = forward.__get__(module)
 
 
 # -- generation ---------------------------------------------------------------------------------------
