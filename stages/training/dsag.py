@@ -207,27 +207,9 @@ def load_dsag_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> 
     return load_checkpoint(path, map_location, kind=KIND)
 
 def _resolve(preset: str, explicit: dict, out: Path, resume: bool, seed: int) -> tuple[dict, dict | None]:
-    if preset not in DSAG_TRAIN_PRESETS:
-        raise ValueError(f"preset must be one of {sorted(DSAG_TRAIN_PRESETS)}, not {preset!r}")
-    last = out / LAST
-    if last.exists() and not resume:
-        raise ValueError(f"{last}: a checkpoint exists; pass resume=True (--resume) or another output folder")
-    if resume and last.exists():
-        ckpt = load_dsag_checkpoint(last)
-        train = dict(ckpt["train"])
-        for k, v in explicit.items():
-            if v is None:
-                continue
-            if k in _CADENCE:
-                train[k] = v
-            elif _plain(v) != _plain(train.get(k)):
-                raise ValueError(f"{last}: resuming with {k}={v!r}, the checkpoint was trained with {k}={train.get(k)!r}")
-        if ckpt["preset"] != preset or int(ckpt["seed"]) != int(seed):
-            raise ValueError(f"{last}: trained with preset {ckpt['preset']!r} seed {ckpt['seed']}, "
-                             f"not {preset!r} seed {seed}")
-        return train, ckpt
-    train = {**DSAG_TRAIN_PRESETS[preset], **{k: v for k, v in explicit.items() if v is not None}}
-    return {k: _plain(v) for k, v in train.items()}, None
+    from stages.training.t2mgpt import resolve_run
+
+    return resolve_run(DSAG_TRAIN_PRESETS, preset, explicit, out, resume, KIND, seed, cadence=_CADENCE)
 
 
 class _Items:

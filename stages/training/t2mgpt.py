@@ -295,10 +295,11 @@ class _Job:
     find_unused: bool = False
 
 
-def _resolve(presets: dict, preset: str, explicit: dict, out: Path, resume: bool, kind: str, seed: int
-             ) -> tuple[dict, dict | None]:
+def resolve_run(presets: dict, preset: str, explicit: dict, out: Path, resume: bool, kind: str, seed: int,
+                cadence: tuple[str, ...] | None = None) -> tuple[dict, dict | None]:
     """The run's hyper-parameters (preset + explicit values, or the checkpoint's on resume) and the
-    checkpoint to resume from (None for a fresh run)."""
+    checkpoint to resume from (None for a fresh run); ``cadence``: the settings a resume may change
+    (default: steps, logging, validation and saving intervals). Shared by every trainer."""
     if preset not in presets:
         raise ValueError(f"preset must be one of {sorted(presets)}, not {preset!r}")
     last = out / LAST
@@ -312,7 +313,7 @@ def _resolve(presets: dict, preset: str, explicit: dict, out: Path, resume: bool
         for k, v in explicit.items():
             if v is None:
                 continue
-            if k in _CADENCE:
+            if k in (_CADENCE if cadence is None else cadence):
                 train[k] = v
             elif _plain(v) != _plain(train.get(k)):
                 raise ValueError(f"{last}: resuming with {k}={v!r}, the checkpoint was trained with "
@@ -503,7 +504,7 @@ def train_vq(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str =
     explicit = {"batch_size": batch_size, "max_steps": max_steps, "aux_dims": aux_dims, "lr": lr, "warmup": warmup,
                 "log_every": log_every, "val_every": val_every, "save_every": save_every,
                 "stats_prefix": stats_prefix, "model_overrides": dict(model_overrides) if model_overrides else None}
-    train, ckpt = _resolve(VQ_TRAIN_PRESETS, preset, explicit, out, resume, "t2mgpt-vq", seed)
+    train, ckpt = resolve_run(VQ_TRAIN_PRESETS, preset, explicit, out, resume, "t2mgpt-vq", seed)
     window = int(train["window"])
     prefix = train["stats_prefix"]
     mean_name, std_name = _stat_names(prefix)
@@ -736,7 +737,7 @@ def train_gpt(code_shards: str | os.PathLike, out: str | os.PathLike, *, preset:
     explicit = {"batch_size": batch_size, "max_steps": max_steps, "pkeep": pkeep, "edge_drop": edge_drop, "lr": lr,
                 "log_every": log_every, "val_every": val_every, "save_every": save_every,
                 "text_encoder": text_encoder, "model_overrides": dict(model_overrides) if model_overrides else None}
-    train, ckpt = _resolve(GPT_TRAIN_PRESETS, preset, explicit, out, resume, "t2mgpt-gpt", seed)
+    train, ckpt = resolve_run(GPT_TRAIN_PRESETS, preset, explicit, out, resume, "t2mgpt-gpt", seed)
     cfg = GPT_PRESETS[preset]
     if train.get("model_overrides"):
         cfg = dataclasses.replace(cfg, **train["model_overrides"])

@@ -200,26 +200,9 @@ def model_from_checkpoint(ckpt: dict, device: str = "cpu"):
 # -- training -----------------------------------------------------------------------------------------
 
 def _resolve(preset: str, explicit: dict, out: Path, resume: bool, seed: int) -> tuple[dict, dict | None]:
-    if preset not in TRAIN_PRESETS:
-        raise ValueError(f"preset must be one of {sorted(TRAIN_PRESETS)}, not {preset!r}")
-    last = out / LAST
-    if last.exists() and not resume:
-        raise ValueError(f"{last}: a checkpoint exists; pass resume=True (--resume) or another output folder")
-    if resume and last.exists():
-        ckpt = load_umcvae_checkpoint(last)
-        train = dict(ckpt["train"])
-        for k, v in explicit.items():
-            if v is None:
-                continue
-            if k in _CADENCE:
-                train[k] = v
-            elif v != train.get(k):
-                raise ValueError(f"{last}: resuming with {k}={v!r}, the checkpoint was trained with {k}={train.get(k)!r}")
-        if ckpt["preset"] != preset or int(ckpt["seed"]) != int(seed):
-            raise ValueError(f"{last}: trained with preset {ckpt['preset']!r} and seed {ckpt['seed']}, "
-                             f"not {preset!r} and {seed}")
-        return train, ckpt
-    return {**TRAIN_PRESETS[preset], **{k: v for k, v in explicit.items() if v is not None}}, None
+    from stages.training.t2mgpt import resolve_run
+
+    return resolve_run(TRAIN_PRESETS, preset, explicit, out, resume, KIND, seed, cadence=_CADENCE)
 
 
 def train_umcvae(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str = "tiny",
