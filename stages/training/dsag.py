@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from stages.training.checkpoint import FORMAT, rng_state, save_checkpoint, set_rng_state
-from stages.training.t2mgpt import (LAST, METRICS, RUN, TrainResult, _barrier, _Metrics, _plain, _Progress,
+from stages.training.checkpoint import rng_state, save_checkpoint, set_rng_state
+from stages.training.t2mgpt import (LAST, METRICS, RUN, TrainResult, _barrier, _Metrics, _Progress,
                                     _seed64, _setup, _StepBatches, _StepSampler)
 
 KIND = "dsag"
