@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from stages.training.checkpoint import rng_state, save_checkpoint, set_rng_state
-from stages.training.t2mgpt import (LAST, METRICS, RUN, TrainResult, _barrier, _Metrics, _Progress,
+from stages.training.t2mgpt import (LAST, METRICS, RUN, TrainResult, _barrier, _Metrics, _Progress, rank_mean,
                                     _seed64, _setup, _StepBatches, _StepSampler)
 
 KIND = "dsag"
@@ -359,14 +359,7 @@ def train_dsag(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str
             count += 1
             done = step + 1
             if done % log_every_ == 0 or done == total:
-                names = sorted(sums)
-                vec = torch.stack([sums[k].float().to(d.device) for k in names]) / count
-                if d.world > 1:
-                    import torch.distributed as dist
-
-                    dist.all_reduce(vec)
-                    vec /= d.world
-                values = dict(zip(names, vec.tolist()))
+                values = rank_mean(sums, count, d.world, device=d.device)
                 now = time.perf_counter()
                 speed = (done - tick_step) / max(now - tick, 1e-9)
                 metrics.write({"step": done, "split": "train", "lr": lr_now, "it_s": speed,

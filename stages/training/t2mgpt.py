@@ -327,6 +327,22 @@ def resolve_run(presets: dict, preset: str, explicit: dict, out: Path, resume: b
     return {k: _plain(v) for k, v in train.items()}, None
 
 
+def rank_mean(sums: dict, count: int, world: int, dtype=None, device=None) -> dict[str, float]:
+    """The logged loss parts: each summed part over ``count`` steps, averaged, then averaged over
+    the ranks (all-reduce) when ``world > 1``. Shared by every trainer."""
+    import torch
+
+    names = sorted(sums)
+    vec = torch.stack([(sums[k].float() if dtype is None else sums[k].to(dtype)).to(device or sums[k].device)
+                       for k in names]) / count
+    if world > 1:
+        import torch.distributed as dist
+
+        dist.all_reduce(vec)
+        vec /= world
+    return dict(zip(names, vec.tolist()))
+
+
 def _plain(v: Any) -> Any:
     return list(_plain(x) for x in v) if isinstance(v, (list, tuple)) else v
 
@@ -408,14 +424,7 @@ def _run_on(job: _Job, d: _Dist, *, seed: int, max_steps: int, progress: bool, t
             count += 1
             done = step + 1
             if done % log_every == 0 or done == max_steps:
-                names = sorted(sums)
-                vec = torch.stack([sums[k].float() for k in names]) / count
-                if d.world > 1:
-                    import torch.distributed as dist
-
-                    dist.all_reduce(vec)
-                    vec /= d.world
-                values = dict(zip(names, vec.tolist()))
+                values = rank_mean(sums, count, d.world)
                 now = time.perf_counter()
                 speed = (done - tick_step) / max(now - tick, 1e-9)
                 metrics.write({"step": done, "split": "train", "lr": lr, "it_s": speed, **values})

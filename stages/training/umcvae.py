@@ -45,7 +45,7 @@ import numpy as np
 
 from stages.training.checkpoint import rng_state, save_checkpoint
 from stages.training.t2mgpt import (BEST, LAST, METRICS, RUN, TrainResult, _barrier, _Metrics, _Progress, _seed64,
-                                    _setup, _StepBatches)
+                                    _setup, _StepBatches, rank_mean)
 
 KIND = "umcvae"
 BANK_SIZE = 60
@@ -305,14 +305,7 @@ def train_umcvae(shards: str | os.PathLike, out: str | os.PathLike, *, preset: s
             count += 1
             done = step + 1
             if done % int(train["log_every"]) == 0 or done == total:
-                names = sorted(sums)
-                vec = torch.stack([sums[k].double() for k in names]) / count
-                if d.world > 1:
-                    import torch.distributed as dist
-
-                    dist.all_reduce(vec)
-                    vec /= d.world
-                values = dict(zip(names, vec.tolist()))
+                values = rank_mean(sums, count, d.world, dtype=torch.float64)
                 now = time.perf_counter()
                 speed = (done - tick_step) / max(now - tick, 1e-9)
                 metrics.write({"step": done, "split": "train", "lr": float(train["lr"]), "it_s": speed, **values})
