@@ -7,15 +7,13 @@ configuration never retrains.
 
 from __future__ import annotations
 
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from pipeline import notice
-from stages.train_stages import materialise, trained_record
+from stages.train_stages import train_on_view
 
 
 def _untrained(shard_set: dict, kind: str) -> dict | None:
@@ -46,12 +44,8 @@ def train_umcvae_stage(shards: Any, shard_set: dict, params: UMCVAETrainParams) 
     empty = _untrained(shard_set, "umcvae")
     if empty is not None:
         return empty
-    with tempfile.TemporaryDirectory(prefix="umcvae_") as tmp:
-        data = materialise(shards, shard_set["*"], Path(tmp) / "shards")
-        result = train_umcvae(data, Path(tmp) / "run", preset=params.preset, max_steps=params.max_steps,
-                              batch_size=params.batch_size, seed=params.seed, device="cpu",
-                              lambda_kl=params.lambda_kl, progress=False)
-        return trained_record(result, "umcvae", params, extras=("bank",))
+    return train_on_view(shards, shard_set, train_umcvae, "umcvae", params, extras=("bank",),
+                         lambda_kl=params.lambda_kl)
 
 
 @dataclass(frozen=True)
@@ -70,9 +64,4 @@ def train_dsag_stage(shards: Any, shard_set: dict, params: DSAGTrainParams) -> d
     empty = _untrained(shard_set, "dsag")
     if empty is not None:
         return empty
-    with tempfile.TemporaryDirectory(prefix="dsag_") as tmp:
-        data = materialise(shards, shard_set["*"], Path(tmp) / "shards")
-        result = train_dsag(data, Path(tmp) / "run", preset=params.preset, max_steps=params.max_steps,
-                            batch_size=params.batch_size, seed=params.seed, device="cpu", kl=params.kl,
-                            progress=False)
-        return trained_record(result, "dsag", params, extras=("rest", "view_rot"))
+    return train_on_view(shards, shard_set, train_dsag, "dsag", params, extras=("rest", "view_rot"), kl=params.kl)

@@ -9,15 +9,13 @@ unchanged configuration never retrains. Checkpoints are stored as records: the s
 
 from __future__ import annotations
 
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from pipeline import Array, Json, Schema
-from stages.train_stages import CHECKPOINT, materialise, record_to_state, trained_record
+from stages.train_stages import CHECKPOINT, record_to_state, train_on_view
 
 __all__ = ["CHECKPOINT", "TOKENS", "record_to_state"]
 
@@ -36,11 +34,7 @@ def train_vq_stage(shards: Any, shard_set: dict, params: VQTrainParams) -> dict:
     """Train the VQ-VAE on the hml263 shards (64-frame windows, feat_bias statistics)."""
     from stages.training.t2mgpt import train_vq
 
-    with tempfile.TemporaryDirectory(prefix="t2mgpt_vq_") as tmp:
-        data = materialise(shards, shard_set["*"], Path(tmp) / "shards")
-        result = train_vq(data, Path(tmp) / "run", preset=params.preset, max_steps=params.max_steps,
-                          batch_size=params.batch_size, seed=params.seed, device="cpu", progress=False)
-        return trained_record(result, "t2mgpt-vq", params)
+    return train_on_view(shards, shard_set, train_vq, "t2mgpt-vq", params)
 
 
 def vq_model(record: dict):
@@ -92,9 +86,5 @@ def train_gpt_stage(shards: Any, shard_set: dict, params: GPTTrainParams) -> dic
     """Train the GPT on the code shards and their captions."""
     from stages.training.t2mgpt import train_gpt
 
-    with tempfile.TemporaryDirectory(prefix="t2mgpt_gpt_") as tmp:
-        data = materialise(shards, shard_set["*"], Path(tmp) / "codes")
-        result = train_gpt(data, Path(tmp) / "run", preset=params.preset, text_encoder=params.text_encoder,
-                           max_steps=params.max_steps, batch_size=params.batch_size, pkeep=params.pkeep,
-                           seed=params.seed, device="cpu", progress=False)
-        return trained_record(result, "t2mgpt-gpt", params)
+    return train_on_view(shards, shard_set, train_gpt, "t2mgpt-gpt", params, text_encoder=params.text_encoder,
+                         pkeep=params.pkeep)

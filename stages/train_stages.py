@@ -93,6 +93,20 @@ def _jsonable(value: Any) -> Any:
     return value if isinstance(value, (str, int, float, bool)) or value is None else str(value)
 
 
+def train_on_view(shards: Any, shard_set: dict, train: Any, kind: str, params: Any,
+                  extras: tuple[str, ...] = (), **kwargs: Any) -> dict:
+    """A training stage's body: the view's shards written to a temporary folder, ``train(folder,
+    run_folder, preset=, max_steps=, batch_size=, seed=, device="cpu", progress=False, **kwargs)``,
+    and its best checkpoint as a record (:func:`trained_record`)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix=f"{kind}_") as tmp:
+        data = materialise(shards, shard_set["*"], Path(tmp) / "shards")
+        result = train(data, Path(tmp) / "run", preset=params.preset, max_steps=params.max_steps,
+                       batch_size=params.batch_size, seed=params.seed, device="cpu", progress=False, **kwargs)
+        return trained_record(result, kind, params, extras=extras)
+
+
 EXTRA_PREFIX = "@"  # checkpoint entries beside the model (e.g. UM-CVAE's FiLM bank) in a record
 
 
