@@ -1,7 +1,8 @@
 """Content-addressed blob store: ``cas/<ab>/<sha256>``.
 
 Writes go to a temporary file under ``tmp/``, are fsynced, then renamed into place, so a
-partial blob is never visible under its digest. Blobs are immutable and deduplicated.
+partial blob is never visible under its digest. Blobs are immutable and deduplicated. This is the
+local store; ``storage.FsspecBlobStore`` has the same methods on fsspec URLs.
 """
 
 from __future__ import annotations
@@ -27,6 +28,11 @@ class BlobStore:
         self._made: set[str] = set()  # prefix folders known to exist
         self._count = itertools.count()
         self._token = secrets.token_hex(4)  # temp names stay unique even if a pid is reused
+
+    @property
+    def location(self) -> str:
+        """What travels to workers in ``Batch.store`` (``storage.open_blob_store`` reopens it)."""
+        return str(self.root)
 
     def ensure(self) -> None:
         self.cas.mkdir(parents=True, exist_ok=True)

@@ -6,10 +6,13 @@ resolve against the folder of the toml file.
 
     [store]
     path = ".motionpipe"          # blob store, manifest and lock
+    blobs = ""                    # blob store elsewhere: a path or fsspec URL (s3://..., memory://...)
     [executor]
-    kind = "process"              # serial | process
+    kind = "process"              # serial | process | dask
     workers = 2
     batch_size = 0                # clips per task; 0 = automatic
+    address = ""                  # dask: scheduler address (tcp://host:8786); "" = a LocalCluster
+    processes = true              # dask LocalCluster: worker processes (false: threads)
     [run]
     dag = "demo"                  # dags/<name>.py, or "module:attribute"
     keep_going = true
@@ -17,7 +20,7 @@ resolve against the folder of the toml file.
     python_path = []              # extra import roots for stage/DAG code (workers get them too)
     env_libraries = []            # more distributions whose versions enter every cache key
     [sources.<name>]
-    path = "raw/<name>"
+    path = "raw/<name>"           # or an fsspec URL (docs/scale-out.md)
     [params.<stage>]
     key = value
 """
@@ -33,12 +36,13 @@ from typing import Any
 from .errors import ConfigError
 
 CONFIG_NAME = "pipeline.toml"
-EXECUTORS = ("serial", "process")
+EXECUTORS = ("serial", "process", "dask")
 
 # section -> {key: (type, default)}; None as type means "free-form table"
 _SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
-    "store": {"path": (str, ".motionpipe")},
-    "executor": {"kind": (str, "process"), "workers": (int, 0), "batch_size": (int, 0)},
+    "store": {"path": (str, ".motionpipe"), "blobs": (str, "")},
+    "executor": {"kind": (str, "process"), "workers": (int, 0), "batch_size": (int, 0), "address": (str, ""),
+                 "processes": (bool, True)},
     "run": {"dag": (str, ""), "keep_going": (bool, True)},
     "engine": {"python_path": (list, []), "env_libraries": (list, [])},
 }
@@ -55,16 +59,24 @@ class Config:
     executor: str = "process"
     workers: int = 0  # 0 = number of CPUs
     batch_size: int = 0
+    address: str = ""  # dask scheduler; "" = start a LocalCluster
+    processes: bool = True  # dask LocalCluster workers are processes (False: threads)
+    blobs: str = ""  # blob store path or URL; "" = the store folder
     dag: str = ""
     keep_going: bool = True
     python_path: list[Path] = field(default_factory=list)
     env_libraries: list[str] = field(default_factory=list)
-    sources: dict[str, Path] = field(default_factory=dict)
+    sources: dict[str, Path | str] = field(default_factory=dict)  # a folder, or an fsspec URL
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def root(self) -> Path:
         return self.path.parent
+
+    @property
+    def blob_location(self) -> str:
+        """Where blobs live: the store folder, or ``store.blobs`` (a path or fsspec URL)."""
+        return self.blobs or str(self.store)
 
     def effective_workers(self) -> int:
         return self.workers if self.workers > 0 else max(1, os.cpu_count() or 1)
@@ -79,6 +91,22 @@ def _check_type(value: Any, tp: type, where: str) -> None:
     ok = isinstance(value, tp) and not (tp is int and isinstance(value, bool))
     if not ok:
         raise ConfigError(f"{where} must be {_type_label(tp)}, got {type(value).__name__} {value!r}")
+
+
+def _location(root: Path, value: str, where: str, must_exist: bool = False) -> Path | str:
+    """A path relative to the toml's folder, or an fsspec URL kept as is (``file://`` becomes a path).
+    Remote URLs are checked when they are used (scan, first blob write), not here."""
+    from .storage import is_url, local_path
+
+    if is_url(value):
+        path = local_path(value)
+        if path is None:
+            return value
+        value = path
+    resolved = (root / value).resolve()
+    if must_exist and not resolved.exists():
+        raise ConfigError(f"{where}: {resolved} does not exist")
+    return resolved
 
 
 def find_config(start: Path) -> Path:
@@ -143,10 +171,7 @@ def load_config(path: Path) -> Config:
         if "path" not in table:
             raise ConfigError(f"{where}.path is missing")
         _check_type(table["path"], str, f"{where}.path")
-        resolved = (root / table["path"]).resolve()
-        if not resolved.exists():
-            raise ConfigError(f"{where}.path: {resolved} does not exist")
-        sources[src] = resolved
+        sources[src] = _location(root, table["path"], f"{where}.path", must_exist=True)
 
     params: dict[str, dict[str, Any]] = {}
     for stage_name, table in raw.get("params", {}).items():
@@ -160,6 +185,9 @@ def load_config(path: Path) -> Config:
         executor=values["executor.kind"],
         workers=values["executor.workers"],
         batch_size=values["executor.batch_size"],
+        address=values["executor.address"],
+        processes=values["executor.processes"],
+        blobs=str(_location(root, values["store.blobs"], f"{name}: store.blobs")) if values["store.blobs"] else "",
         dag=values["run.dag"],
         keep_going=values["run.keep_going"],
         python_path=[(root / p).resolve() for p in values["engine.python_path"]],

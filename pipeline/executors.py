@@ -3,8 +3,8 @@
 * ``serial``:  runs each batch in the calling process when it is submitted (debugging, tests).
 * ``process``: ``ProcessPoolExecutor`` with the spawn start method and one BLAS/torch thread
   per worker (the default).
-
-Anything with ``submit`` returning futures drops in (a Dask client's executor will).
+* ``dask``:    one Dask task per batch, on a ``LocalCluster`` or the cluster at ``executor.address``
+  (``dask_executor.py``; needs the ``dask`` extra).
 """
 
 from __future__ import annotations
@@ -28,8 +28,10 @@ class SerialExecutor(Executor):
         return future
 
 
-def make_executor(kind: str, workers: int) -> Executor:
-    """Build the executor named in config or on the command line."""
+def make_executor(kind: str, workers: int, *, address: str = "", processes: bool = True,
+                  python_path: list[str] | tuple[str, ...] = (),
+                  env_libraries: list[str] | tuple[str, ...] = ()) -> Executor:
+    """Build the executor named in config or on the command line (the keywords are Dask's)."""
     if kind == "serial":
         return SerialExecutor()
     if kind == "process":
@@ -39,4 +41,11 @@ def make_executor(kind: str, workers: int) -> Executor:
 
         return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=init_worker, initargs=(os.getpid(),))
-    raise ConfigError(f"unknown executor {kind!r} (choose serial or process)")
+    if kind == "dask":
+        try:
+            from .dask_executor import DaskExecutor
+        except ImportError as exc:
+            raise ConfigError(f"executor 'dask' needs dask[distributed] (pip install '.[dask]'): {exc}") from None
+        return DaskExecutor(workers, address=address, processes=processes, python_path=python_path,
+                            env_libraries=env_libraries)
+    raise ConfigError(f"unknown executor {kind!r} (choose serial, process or dask)")

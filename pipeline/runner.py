@@ -19,6 +19,7 @@ from typing import Any
 
 from . import faults
 from .dag import Dag
+from .errors import ConfigError
 from .executors import make_executor
 from .keys import StaticKey
 from .manifest import ActionRecord, Manifest
@@ -111,8 +112,23 @@ class Runner:
     # -- executor lifecycle ---------------------------------------------------------------
     def executor(self) -> Executor:
         if self._executor is None:
-            self._executor = make_executor(self.kind, self.workers)
+            cfg = self.ws.config
+            self._executor = make_executor(self.kind, self.workers, address=cfg.address, processes=cfg.processes,
+                                           python_path=self.ws.import_paths(), env_libraries=cfg.env_libraries)
         return self._executor
+
+    def _check_process_local(self) -> None:
+        """``memory://`` stores and sources live in one process: only serial runs and Dask threads
+        (``executor.processes = false``, no address) can use them."""
+        cfg = self.ws.config
+        if self.kind == "serial" or (self.kind == "dask" and not cfg.processes and not cfg.address):
+            return
+        places = [("store.blobs", cfg.blobs), *((f"sources.{n}.path", str(p)) for n, p in sorted(cfg.sources.items()))]
+        for where, location in places:
+            if location.startswith("memory://"):
+                raise ConfigError(f"{cfg.path.name}: {where} = {location!r} is process-local; workers of the "
+                                  f"{self.kind} executor cannot see it (use the serial executor, or dask with "
+                                  f"executor.processes = false)")
 
     def _reset_executor(self) -> None:
         if self._executor is not None:
@@ -123,8 +139,11 @@ class Runner:
     def run(self, dag: Dag, manifest: Manifest) -> RunSummary:
         params = self.ws.bind_params(dag, self.opt.dag)
         statics = self.ws.static_keys(dag, params)
+        self._check_process_local()
         self.ws.blobs.ensure()
         self.ws.blobs.clear_tmp()
+        if self.kind == "dask" and self.ws.config.address:  # size batches for the cluster's workers
+            self.workers = getattr(self.executor(), "workers", self.workers)
         run_id = manifest.start_run(self.opt.command, dag.name, self.kind, self.workers)
         self.run_id = run_id
         self.manifest = manifest
@@ -250,13 +269,13 @@ class Runner:
         pending.reverse()  # pop() from the end keeps clip order
         done: "queue.Queue[tuple[Future, list[UnitPlan], bool]]" = queue.Queue()
         in_flight = 0
-        window = 1 if self.kind == "serial" else self.workers * 2
+        window = 1 if self.kind == "serial" else self.workers * (4 if self.kind == "dask" else 2)
 
         python_path = self.ws.import_paths()
 
         def submit(units: list[UnitPlan], isolated: bool) -> None:
             batch = Batch(module=st.module, qualname=st.func.__qualname__, params=params,
-                          store=str(self.ws.store), python_path=python_path,
+                          store=self.ws.blobs.location, python_path=python_path,
                           items=[Item(u.unit, u.key, u.inputs) for u in units])
             try:
                 future = self.executor().submit(run_batch, batch)

@@ -28,8 +28,17 @@ class SourceFile(NamedTuple):
     digest: str
 
     def read_bytes(self) -> bytes:
-        with open(self.path, "rb") as f:
+        with self.open() as f:
             return f.read()
+
+    def open(self):
+        """The file's bytes as a binary file object (an fsspec URL in the coordinator's view of a
+        remote source; on a worker ``path`` is always local)."""
+        if "://" in self.path:
+            import fsspec
+
+            return fsspec.open(self.path, "rb").open()
+        return open(self.path, "rb")
 
 
 @dataclass
@@ -79,11 +88,18 @@ def file_identity(st: os.stat_result) -> str:
     return f"{st.st_size}:{st.st_mtime_ns}:{st.st_ino}"
 
 
-def scan_source(source: Source, root: Path, memo: dict[str, tuple[str, str]],
+def scan_source(source: Source, root: Path | str, memo: dict[str, tuple[str, str]],
                 hash_threads: int = 4) -> ScanResult:
-    """List ``root`` for ``source`` and digest every file (memo hits are free).
+    """List ``root`` (a folder, or an fsspec URL: see ``remote_sources``) for ``source`` and digest
+    every file (memo hits are free).
 
     ``memo`` maps a relative path to ``(file_identity, digest)`` from the last scan."""
+    if isinstance(root, str):
+        if "://" in root or "::" in root:
+            from .remote_sources import scan_remote_source
+
+            return scan_remote_source(source, root, memo)
+        root = Path(root)
     if not root.is_dir():
         raise SourceError(f"source {source.name!r}: {root} is not a folder")
     listing = _walk(str(root), source.pattern)

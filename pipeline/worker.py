@@ -40,7 +40,7 @@ class Batch:
     module: str
     qualname: str
     params: Any  # the bound params dataclass instance (pickled by reference to its class)
-    store: str
+    store: str  # blob store path or fsspec URL (storage.open_blob_store)
     python_path: list[str]
     items: list[Item]
 
@@ -113,7 +113,12 @@ def _resolve(store: BlobStore, ref: Ref) -> Any:
     if kind == "blob":
         return decode(store.get(ref[1]))
     if kind == "file":
-        return SourceFile(path=ref[1], rel=ref[2], digest=ref[3])
+        path = ref[1]
+        if "://" in path:  # a remote source: a verified local copy, so readers keep using .path
+            from .remote_sources import fetch_source_file
+
+            path = fetch_source_file(path, ref[2], ref[3])
+        return SourceFile(path=path, rel=ref[2], digest=ref[3])
     if kind == "none":
         return None
     if kind == "clips":
@@ -175,17 +180,29 @@ def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemRes
                           traceback=traceback.format_exc())
 
 
-_stores: dict[str, BlobStore] = {}  # one per store path and process (keeps its folder cache)
+_stores: dict[str, BlobStore] = {}  # one per store location and process (keeps its folder cache)
+
+
+def add_import_paths(paths: list[str]) -> None:
+    for entry in reversed(paths):
+        if entry not in sys.path:
+            sys.path.insert(0, entry)
+
+
+def open_store(location: str) -> BlobStore:
+    """The (cached) blob store of a batch: a local ``BlobStore`` or an fsspec one."""
+    store = _stores.get(location)
+    if store is None:
+        from .storage import open_blob_store
+
+        store = _stores[location] = open_blob_store(location)  # type: ignore[assignment]
+    return store
 
 
 def run_batch(batch: Batch) -> list[ItemResult]:
     """Execute every item of a batch; exceptions become failed results, never escape."""
-    for entry in batch.python_path:
-        if entry not in sys.path:
-            sys.path.insert(0, entry)
+    add_import_paths(batch.python_path)
     stage = load_stage(batch.module, batch.qualname)
     limit_threads()
-    store = _stores.get(batch.store)
-    if store is None:
-        store = _stores[batch.store] = BlobStore(batch.store)
+    store = open_store(batch.store)
     return [run_item(stage, batch.params, store, item) for item in batch.items]

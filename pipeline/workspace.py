@@ -62,7 +62,12 @@ class Workspace:
 
     @functools.cached_property
     def blobs(self) -> BlobStore:
-        return BlobStore(self.store)
+        """The blob store: ``<store>/cas``, or ``store.blobs`` (a path or fsspec URL)."""
+        if not self.config.blobs:
+            return BlobStore(self.store)
+        from .storage import open_blob_store
+
+        return open_blob_store(self.config.blob_location)  # type: ignore[return-value]
 
     @property
     def manifest_path(self) -> Path:

@@ -1,0 +1,185 @@
+"""The Dask executor: each batch is one Dask task, on a ``LocalCluster`` or an existing cluster.
+
+Imported only when ``executor.kind = "dask"`` (``pip install .[dask]``). Workers run the same
+``worker.run_batch`` as process workers: they read inputs from the blob store (a path or fsspec
+URL every worker can reach), write blobs, and return digests; only the coordinator writes the
+manifest. A plugin gives every worker the coordinator's import paths and one BLAS/torch thread.
+
+Worker loss: the scheduler reruns a task whose worker died on another worker (up to
+``distributed.scheduler.allowed-failures`` times, then ``KilledWorker``, which the runner treats like
+a dead process worker). Blob writes are content-addressed and atomic, so a rerun writes the same
+digests and its results are recorded once, when its future resolves.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from concurrent.futures import CancelledError, Executor, Future
+from typing import Any, Callable
+
+from distributed import Client, LocalCluster, as_completed
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from .environment import environment
+from .errors import ConfigError, MotionpipeError
+from .worker import THREAD_VARIABLES, add_import_paths, limit_threads, pin_thread_environment
+
+TASK_RETRIES = 1  # reruns of a task that raised outside run_item (an import error, a storage hiccup)
+
+
+def _exit_when_gone(pid: int, created: float, poll: float = 0.5) -> None:
+    import psutil  # a dependency of distributed
+
+    while True:
+        try:
+            alive = psutil.Process(pid).create_time() == created
+        except psutil.NoSuchProcess:
+            alive = False
+        if not alive:  # the coordinator was killed: its LocalCluster's workers go with it
+            os._exit(0)
+        time.sleep(poll)
+
+
+class MotionpipeWorkerPlugin(WorkerPlugin):
+    """Worker set-up: import paths, one thread per library, and (LocalCluster worker processes)
+    exit when the coordinator process disappears."""
+
+    name = "motionpipe"
+
+    def __init__(self, python_path: list[str], coordinator: tuple[int, float] | None = None):
+        self.python_path = list(python_path)
+        self.coordinator = coordinator
+
+    def setup(self, worker: Any) -> None:
+        pin_thread_environment()
+        limit_threads()
+        add_import_paths(self.python_path)
+        if self.coordinator is not None and os.getpid() != self.coordinator[0]:
+            threading.Thread(target=_exit_when_gone, args=self.coordinator, daemon=True,
+                             name="motionpipe-coordinator-watch").start()
+
+
+def _worker_environment(libraries: list[str]) -> dict[str, object]:
+    return environment(libraries)
+
+
+class DaskExecutor(Executor):
+    """``concurrent.futures`` facade over a Dask client; ``shutdown`` closes what it started."""
+
+    def __init__(self, workers: int, address: str = "", processes: bool = True,
+                 python_path: list[str] | tuple[str, ...] = (), env_libraries: list[str] | tuple[str, ...] = ()):
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+        self._cluster: LocalCluster | None = None
+        self._pending: dict[str, Future] = {}  # task key -> the future handed to the runner
+        self._lock = threading.Lock()
+        self._closed = threading.Event()
+        self._wake = threading.Event()
+        coordinator = None
+        try:
+            if address:
+                self._client = Client(address, set_as_default=False)  # distributed.comm.timeouts.connect
+            else:
+                self._cluster = LocalCluster(
+                    n_workers=workers, threads_per_worker=1, processes=processes, scheduler_port=0,
+                    dashboard_address=None, worker_dashboard_address=None, silence_logs=logging.WARNING,
+                    **({"host": "127.0.0.1", "env": {v: "1" for v in THREAD_VARIABLES}} if processes else {}))
+                self._client = Client(self._cluster, set_as_default=False)
+                if processes:
+                    import psutil
+
+                    coordinator = (os.getpid(), psutil.Process().create_time())
+        except OSError as exc:
+            self.shutdown()
+            raise ConfigError(f"executor.address: cannot reach the Dask scheduler {address!r}: {exc}"
+                              if address else f"cannot start a Dask LocalCluster: {exc}") from None
+        self._client.register_plugin(MotionpipeWorkerPlugin(list(python_path), coordinator))
+        self._default_workers = max(1, workers)
+        # Results are gathered on the client's event loop as tasks finish, several at a time (one
+        # blocking ``result()`` per task from a callback thread would serialise the round trips).
+        self._done = as_completed(loop=self._client.loop, with_results=True, raise_errors=False)
+        self._drainer = threading.Thread(target=self._drain, daemon=True, name="motionpipe-dask-results")
+        self._drainer.start()
+        if address:
+            self._check_environment(list(env_libraries))
+
+    def _check_environment(self, libraries: list[str]) -> None:
+        """Workers of an existing cluster must match the coordinator's environment, or cache keys lie."""
+        mine = environment(libraries)
+        for worker, theirs in sorted(self._client.run(_worker_environment, libraries).items()):
+            if theirs != mine:
+                diff = sorted(k for k in mine["libraries"] if mine["libraries"][k] != theirs["libraries"].get(k))  # type: ignore[index]
+                what = ", ".join(f"{k} {theirs['libraries'].get(k)} vs {mine['libraries'][k]}" for k in diff)  # type: ignore[index]
+                if theirs["python"] != mine["python"] or theirs["machine"] != mine["machine"]:
+                    what = f"{theirs['python']}/{theirs['machine']} vs {mine['python']}/{mine['machine']}; " + what
+                self.shutdown()
+                raise MotionpipeError(f"dask worker {worker}: environment differs from the coordinator's "
+                                      f"({what}); install the same requirements.lock on every worker")
+
+    @property
+    def workers(self) -> int:
+        """Worker threads in the cluster now (for batch sizing); the configured count if none yet."""
+        return sum(self._client.nthreads().values()) or self._default_workers
+
+    @property
+    def client(self) -> Client:
+        return self._client
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
+        future: Future = Future()
+        future.set_running_or_notify_cancel()
+        task = self._client.submit(fn, *args, pure=False, retries=TASK_RETRIES, **kwargs)
+        with self._lock:
+            self._pending[task.key] = future
+        self._done.add(task)
+        self._wake.set()
+        return future
+
+    def _drain(self) -> None:
+        """Hand each finished task's result (or exception) to its future, once."""
+        while not self._closed.is_set():
+            try:
+                task, result = next(self._done)
+            except StopIteration:  # nothing in flight: wait for the next submit
+                self._wake.wait(0.1)
+                self._wake.clear()
+                continue
+            with self._lock:
+                future = self._pending.pop(task.key, None)
+            if future is None:
+                continue
+            if task.status == "finished":
+                future.set_result(result)
+            elif task.status == "error":
+                future.set_exception(result[1])  # (type, exception, traceback)
+            elif isinstance(result, BaseException):
+                future.set_exception(result)
+            else:
+                future.set_exception(CancelledError(f"dask task {task.key} ended as {task.status!r}"))
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._closed.set()
+        self._wake.set()
+        with self._lock:
+            pending = list(self._pending.values())
+            self._pending.clear()
+        for future in pending:  # nobody waits for a result that will not come
+            if not future.done():
+                future.set_exception(CancelledError("the Dask executor was shut down"))
+        drainer = getattr(self, "_drainer", None)
+        if drainer is not None and drainer is not threading.current_thread():
+            drainer.join(timeout=1)
+        client = getattr(self, "_client", None)
+        if client is not None:
+            done = getattr(self, "_done", None)
+            if cancel_futures and done is not None:
+                try:
+                    client.cancel(list(done.futures))
+                except (OSError, RuntimeError, TimeoutError):
+                    pass
+            client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None

@@ -1,0 +1,129 @@
+"""Source roots behind fsspec URLs (``[sources.x] path = "s3://bucket/raw"``, ``memory://`` in tests).
+
+Scanning lists the root once (``fs.find(detail=True)``) and digests file contents like a local scan;
+the memo identity of a remote file is its size plus a hash of what the backend reports as its
+version (ETag, generation, md5, mtime or creation time), kept in the memo's ``inode`` column, so a
+rescan costs one listing and re-reads only changed files.
+
+Stages still receive a ``SourceFile`` with a local ``.path``: a worker fetches a remote file into a
+content-addressed cache (``$MOTIONPIPE_SOURCE_CACHE``, default ``<tmp>/motionpipe-sources``) under
+``<digest>/<file name>``, checks its sha256 against the scanned digest, and reuses it afterwards.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import secrets
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+from .dag import Source
+from .errors import SourceError
+from .sources import ScanResult, SourceFile, pattern_matcher
+
+_VERSION_FIELDS = ("ETag", "etag", "e_tag", "generation", "md5Hash", "VersionId", "version_id", "mtime",
+                   "LastModified", "last_modified", "updated", "modified", "created")
+_CHUNK = 1 << 20
+
+
+def _fs_and_root(url: str) -> tuple[Any, str]:
+    from fsspec.core import url_to_fs
+
+    fs, root = url_to_fs(url)
+    return fs, root.rstrip("/")
+
+
+def remote_identity(info: dict[str, Any]) -> tuple[int, int, int]:
+    """``(size, mtime_ns, inode)`` for the memo: the version fields folded into a 60-bit number."""
+    size = int(info.get("size") or 0)
+    version = "|".join(f"{k}={info[k]}" for k in _VERSION_FIELDS if info.get(k) is not None)
+    return size, 0, int(hashlib.sha256(version.encode()).hexdigest()[:15], 16)
+
+
+def _hash_remote(fs: Any, path: str) -> str:
+    h = hashlib.sha256()
+    with fs.open(path, "rb") as f:
+        while chunk := f.read(_CHUNK):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def scan_remote_source(source: Source, url: str, memo: dict[str, tuple[str, str]],
+                       hash_threads: int = 8) -> ScanResult:
+    """The remote counterpart of ``scan_source``: same result, memo rows and clip ids."""
+    fs, root = _fs_and_root(url)
+    fs.invalidate_cache(root)
+    try:
+        found = fs.find(root, detail=True)
+    except FileNotFoundError:
+        found = {}
+    if not found and not fs.isdir(root):
+        raise SourceError(f"source {source.name!r}: {url} is not a folder")
+    match = pattern_matcher(source.pattern)
+    listing: list[tuple[str, str, tuple[int, int, int]]] = []  # (rel, path, identity)
+    for path, info in found.items():
+        if info.get("type", "file") != "file" or not path.startswith(root + "/"):
+            continue
+        rel = path[len(root) + 1:]
+        if match(rel):
+            listing.append((rel, path, remote_identity(info)))
+    listing.sort()
+    digests: dict[str, str] = {}
+    to_hash = []
+    for rel, path, ident in listing:
+        hit = memo.get(rel)
+        if hit is not None and hit[0] == "%d:%d:%d" % ident:
+            digests[rel] = hit[1]
+        else:
+            to_hash.append((rel, path, ident))
+    updates = []
+    if to_hash:
+        with ThreadPoolExecutor(max_workers=hash_threads) as pool:
+            for (rel, _, ident), digest in zip(to_hash, pool.map(lambda t: _hash_remote(fs, t[1]), to_hash)):
+                digests[rel] = digest
+                updates.append((rel, *ident, digest))
+    files: dict[str, SourceFile] = {}
+    for rel, path, _ in listing:
+        clip = source.clip_id(rel)
+        if clip in files:
+            raise SourceError(f"source {source.name!r}: files {files[clip].rel} and {rel} "
+                              f"both map to clip id {clip!r}")
+        files[clip] = SourceFile(fs.unstrip_protocol(path), rel, digests[rel])
+    removed = sorted(set(memo) - {rel for rel, _, _ in listing})
+    return ScanResult(files=dict(sorted(files.items())), memo_updates=updates, memo_removed=removed,
+                      hashed=len(to_hash))
+
+
+def cache_root() -> str:
+    return os.environ.get("MOTIONPIPE_SOURCE_CACHE") or os.path.join(tempfile.gettempdir(), "motionpipe-sources")
+
+
+def fetch_source_file(url: str, rel: str, digest: str) -> str:
+    """A local copy of a remote source file with the scanned ``digest``; raises ``SourceError`` when
+    the remote bytes changed since the scan."""
+    folder = os.path.join(cache_root(), digest[:2], digest)
+    local = os.path.join(folder, os.path.basename(rel) or "file")
+    if os.path.isfile(local):
+        return local
+    os.makedirs(folder, exist_ok=True)
+    fs, path = _fs_and_root(url)
+    tmp = f"{local}.{os.getpid()}.{secrets.token_hex(4)}.part"
+    h = hashlib.sha256()
+    try:
+        with fs.open(path, "rb") as src, open(tmp, "wb") as dst:
+            while chunk := src.read(_CHUNK):
+                h.update(chunk)
+                dst.write(chunk)
+        if h.hexdigest() != digest:
+            raise SourceError(f"source file {url} changed since the scan (sha256 {h.hexdigest()[:16]}, "
+                              f"scanned {digest[:16]}); run again")
+        os.replace(tmp, local)
+    except FileNotFoundError:
+        if not os.path.isfile(local):
+            raise SourceError(f"source file {url} disappeared since the scan; run again") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return local

@@ -1,0 +1,247 @@
+"""The Dask executor: parity with serial/process runs, worker loss, stage failures, resumption."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import sqlite3
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO
+
+pytest.importorskip("distributed")
+
+KILLER_STAGES = '''
+"""Test stages: ``square`` kills its own worker process on the victim clip, the first time only."""
+
+import os
+from dataclasses import dataclass
+
+from pipeline import Dag, Input, Json, Schema, Source, stage
+
+OUT = Schema(name="killer_out", version="1", body=Json())
+
+
+@dataclass(frozen=True)
+class SquareParams:
+    marker: str = ""
+    victim: str = "c5"
+
+
+@stage(name="square", version="1", inputs={"raw": Input("raw")}, params=SquareParams, output=OUT)
+def square(raw, params, clip_id):
+    value = float(raw.read_bytes())
+    if clip_id == params.victim and params.marker and not os.path.exists(params.marker):
+        open(params.marker, "w").close()
+        os.kill(os.getpid(), 9)  # mid-task: earlier clips of this batch already wrote their blobs
+    return {"clip": clip_id, "square": value * value, "omp": os.environ.get("OMP_NUM_THREADS")}
+
+
+@stage(name="total", version="1", inputs={"squares": Input("square")}, granularity="global", output=OUT)
+def total(squares):
+    return {"sum": sum(v["square"] for v in squares.values()), "n": len(squares),
+            "omp": sorted({v["omp"] for v in squares.values()})}
+
+
+dag = Dag("killer", sources=[Source("raw", pattern="*.txt")], stages=[square, total])
+'''
+
+
+def cli(ws: Path, *args: str, check: bool = True, timeout: float = 180) -> subprocess.CompletedProcess:
+    out = subprocess.run([sys.executable, "-m", "pipeline", "-C", str(ws), *args], capture_output=True, text=True,
+                         cwd=REPO, timeout=timeout)
+    if check and out.returncode != 0:
+        raise AssertionError(f"motionpipe {' '.join(args)} exited {out.returncode}\n{out.stdout}\n{out.stderr}")
+    return out
+
+
+def set_executor(ws: Path, **keys: object) -> None:
+    """Add keys to the workspace's [executor] table."""
+    toml = ws / "pipeline.toml"
+    lines = "".join(f"{k} = {json.dumps(v)}\n" for k, v in keys.items())
+    text = toml.read_text()
+    assert "[executor]\n" in text
+    toml.write_text(text.replace("[executor]\n", "[executor]\n" + lines, 1))
+
+
+def content(ws: Path) -> dict:
+    from pipeline.manifest import Manifest
+
+    m = Manifest(ws / ".motionpipe" / "manifest.sqlite", readonly=True)
+    try:
+        return m.dump_content()
+    finally:
+        m.close()
+
+
+def output_bytes(ws: Path, stage: str | None = None) -> dict[tuple[str, str], str]:
+    """(stage, clip) -> sha256 of the blob bytes on disk."""
+    with sqlite3.connect(ws / ".motionpipe" / "manifest.sqlite") as db:
+        rows = db.execute("SELECT stage, clip, digest FROM outputs").fetchall()
+    cas = ws / ".motionpipe" / "cas"
+    return {(s, c): hashlib.sha256((cas / d[:2] / d).read_bytes()).hexdigest()
+            for s, c, d in rows if stage is None or s == stage}
+
+
+@pytest.fixture(scope="module")
+def demo_template(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("demo") / "template"
+    subprocess.run([sys.executable, "-m", "pipeline", "init", str(root), "--demo"], check=True, cwd=REPO,
+                   capture_output=True)
+    return root
+
+
+def test_serial_process_and_dask_give_identical_manifests_and_shards(demo_template, tmp_path):
+    runs = {"serial": ("serial", 1, {}), "process-1": ("process", 1, {}), "process-2": ("process", 2, {}),
+            "dask-threads-1": ("dask", 1, {"processes": False}), "dask-threads-2": ("dask", 2, {"processes": False}),
+            "dask-processes-2": ("dask", 2, {"processes": True})}
+    results = {}
+    for name, (kind, workers, extra) in runs.items():
+        ws = tmp_path / name
+        shutil.copytree(demo_template, ws)
+        if extra:
+            set_executor(ws, **extra)
+        cli(ws, "-q", "run", "--executor", kind, "--workers", str(workers), "--batch-size", "3")
+        results[name] = (content(ws), output_bytes(ws))
+        with sqlite3.connect(ws / ".motionpipe" / "manifest.sqlite") as db:
+            assert db.execute("SELECT executor FROM runs").fetchall() == [(kind,)]
+    ref_content, ref_bytes = results["serial"]
+    assert len(ref_content["actions"]) > 100
+    assert any(stage == "pack" for stage, _ in ref_bytes)  # the shards of the demo DAG
+    for name, (got_content, got_bytes) in results.items():
+        assert got_content == ref_content, name
+        assert got_bytes == ref_bytes, name
+
+
+def _killer_workspace(root: Path, n: int = 8, marker: Path | None = None) -> Path:
+    (root / "code").mkdir(parents=True)
+    (root / "code" / "killer_stages.py").write_text(KILLER_STAGES)
+    (root / "raw").mkdir()
+    for i in range(n):
+        (root / "raw" / f"c{i}.txt").write_text(f"{i}\n")
+    (root / "pipeline.toml").write_text(textwrap.dedent(f"""\
+        [store]
+        path = ".motionpipe"
+        [executor]
+        kind = "dask"
+        workers = 2
+        batch_size = 2
+        [run]
+        dag = "killer_stages:dag"
+        [engine]
+        python_path = ["code"]
+        [sources.raw]
+        path = "raw"
+        [params.square]
+        marker = "{marker or ''}"
+        """))
+    return root
+
+
+def test_killed_worker_is_replaced_and_each_unit_is_recorded_once(tmp_path):
+    marker = tmp_path / "killed-once"
+    ws = _killer_workspace(tmp_path / "ws", marker=marker)
+    out = cli(ws, "-q", "run", "--executor", "dask")
+    assert marker.exists(), "the victim never ran: the test tested nothing"
+    assert "run 1: 9 executed" in out.stdout
+    with sqlite3.connect(ws / ".motionpipe" / "manifest.sqlite") as db:
+        actions = db.execute("SELECT stage, unit FROM actions").fetchall()
+        heads = db.execute("SELECT stage, unit, status FROM heads").fetchall()
+        total_digest = db.execute("SELECT digest FROM outputs WHERE stage='total'").fetchone()[0]
+    assert sorted(actions) == sorted(set(actions)) and len(actions) == 9
+    assert sorted(heads) == sorted([("square", f"c{i}", "ok") for i in range(8)] + [("total", "*", "ok")])
+    total = json.loads((ws / ".motionpipe" / "cas" / total_digest[:2] / total_digest).read_bytes())
+    assert total == {"n": 8, "sum": float(sum(i * i for i in range(8))), "omp": ["1"]}  # pinned on workers
+    verify = cli(ws, "verify")
+    assert "all OK" in verify.stdout
+    # The same keys and bytes as a run in which no worker died.
+    ref = _killer_workspace(tmp_path / "ref", marker=marker)
+    cli(ref, "-q", "run", "--executor", "serial")
+    assert content(ref) == content(ws)
+
+
+def test_stage_exception_on_a_dask_worker_is_quarantined_as_locally(toy, make_toy):
+    local = make_toy("local")
+    for ws in (toy, local):
+        ws.write_clip("c2", "-1 2 3 4")
+    set_executor(toy.root, processes=False)
+    out = toy.run("--executor", "dask", "--workers", "2", check=False)
+    local.run("--executor", "serial", check=False)
+    assert out.returncode == 1
+    assert "FAILED positive c2: ValueError: negative value -1.0" in out.stdout
+    rows = json.loads(toy.cli("quarantine", "list", "--json").stdout)
+    assert [(r["stage"], r["clip"], r["error_type"]) for r in rows] == [("positive", "c2", "ValueError")]
+    assert rows == json.loads(local.cli("quarantine", "list", "--json").stdout)
+    strip = lambda c: {k: v for k, v in c.items() if k != "quarantine"}  # noqa: E731 (tracebacks name paths)
+    assert strip(toy.content()) == strip(local.content())
+
+
+def test_coordinator_killed_during_a_dask_run_resumes(toy, make_toy):
+    set_executor(toy.root, processes=True)
+    killed = toy.run("--executor", "dask", "--workers", "2", "--batch-size", "1", check=False,
+                     env={"MOTIONPIPE_FAULT": "after_commit:3"})
+    assert killed.returncode == -9, killed.stderr
+    with toy.db() as db:
+        assert db.execute("SELECT COUNT(*) FROM actions").fetchone()[0] >= 3
+    toy.run("--executor", "serial")  # resumes from what was committed (orphaned workers exited)
+    clean = make_toy("clean")
+    clean.run()
+    assert toy.content() == clean.content()
+    assert "all OK" in toy.cli("verify").stdout
+
+
+def flaky(marker: str) -> str:
+    """Raises the first time (as a storage hiccup would), succeeds when retried."""
+    if not Path(marker).exists():
+        Path(marker).touch()
+        raise OSError("transient")
+    return "ok"
+
+
+def test_dask_executor_connects_to_an_existing_cluster(tmp_path, monkeypatch):
+    from distributed import LocalCluster
+
+    from pipeline import dask_executor
+    from pipeline.dask_executor import DaskExecutor
+    from pipeline.errors import MotionpipeError
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
+                      scheduler_port=0) as cluster:
+        ex = DaskExecutor(1, address=cluster.scheduler_address, python_path=[str(tmp_path)])
+        try:
+            assert ex.workers == 2  # from the cluster, not the configured count
+            assert [f.result(timeout=30) for f in [ex.submit(pow, 2, k) for k in range(4)]] == [1, 2, 4, 8]
+            retried = ex.submit(flaky, str(tmp_path / "flaky"))
+            assert retried.result(timeout=30) == "ok" and (tmp_path / "flaky").exists()
+            failed = ex.submit(int, "x")
+            with pytest.raises(ValueError):
+                failed.result(timeout=30)
+            import sys as remote_sys  # threads: the plugin ran in this process
+
+            assert str(tmp_path) in remote_sys.path
+        finally:
+            ex.shutdown()
+        assert len(cluster.scheduler.workers) == 2  # shutting down the executor leaves the cluster alone
+        # A worker with other library versions would store bytes under keys that do not describe them.
+        real = dask_executor._worker_environment
+
+        def older_numpy(libraries):
+            env = real(libraries)
+            return {**env, "libraries": {**env["libraries"], "numpy": "1.0.0"}}
+
+        monkeypatch.setattr(dask_executor, "_worker_environment", older_numpy)
+        with pytest.raises(MotionpipeError, match=r"environment differs from the coordinator's \(numpy 1.0.0 vs"):
+            DaskExecutor(1, address=cluster.scheduler_address)
+
+
+def test_unreachable_scheduler_is_a_clear_error(toy):
+    set_executor(toy.root, address="tcp://127.0.0.1:9")
+    out = toy.run("--executor", "dask", check=False, env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"})
+    assert out.returncode == 2
+    assert "cannot reach the Dask scheduler 'tcp://127.0.0.1:9'" in out.stderr

@@ -1,0 +1,184 @@
+"""Blob stores and source roots behind fsspec URLs (``memory://`` here; ``s3://`` & co. for users)."""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO
+
+fsspec = pytest.importorskip("fsspec")
+
+from pipeline.cas import BlobStore  # noqa: E402
+from pipeline.config import load_config  # noqa: E402
+from pipeline.errors import ConfigError, SourceError  # noqa: E402
+from pipeline.storage import FsspecBlobStore, is_url, open_blob_store  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def source_cache(tmp_path, monkeypatch):
+    """Remote source files are fetched into a per-test cache, not the shared temp folder."""
+    monkeypatch.setenv("MOTIONPIPE_SOURCE_CACHE", str(tmp_path / "source-cache"))
+
+
+@pytest.fixture
+def memory_url() -> str:
+    """A fresh ``memory://`` folder (the memory filesystem is process-wide)."""
+    name = f"mp-test-{secrets.token_hex(6)}"
+    yield f"memory://{name}"
+    fs = fsspec.filesystem("memory")
+    if fs.exists(f"/{name}"):
+        fs.rm(f"/{name}", recursive=True)
+
+
+def test_locations_open_the_right_store(tmp_path, memory_url):
+    assert isinstance(open_blob_store(str(tmp_path)), BlobStore)
+    local = open_blob_store(f"file://{tmp_path}")
+    assert isinstance(local, BlobStore) and local.root == tmp_path and local.location == str(tmp_path)
+    remote = open_blob_store(memory_url)
+    assert isinstance(remote, FsspecBlobStore) and remote.location == memory_url
+    assert is_url("s3://bucket/x") and is_url("simplecache::s3://b/x") and not is_url("/data/x")
+
+
+@pytest.mark.parametrize("atomic_put", [True, False], ids=["conditional-put", "temp-then-mv"])
+def test_fsspec_store_round_trip(memory_url, atomic_put):
+    store = FsspecBlobStore(memory_url, atomic_put=atomic_put)
+    store.ensure()
+    sig0 = store.signature()
+    d1 = store.put(b"hello")
+    assert d1 == hashlib.sha256(b"hello").hexdigest()
+    assert store.put(b"hello") == d1  # idempotent: a retried task writes the same key
+    d2 = store.put(b"world" * 1000)
+    assert store.get(d1) == b"hello" and store.exists(d2) and not store.exists("0" * 64)
+    assert store.digests() == sorted([d1, d2]) and store.digest_set() == {d1, d2}
+    assert str(store.path(d1)) == f"{memory_url}/cas/{d1[:2]}/{d1}"
+    assert store.path(d2).stat().st_size == 5000
+    assert store.signature() not in (sig0, FsspecBlobStore(memory_url).signature() + "x")
+    assert store._listing(store.tmp) == []  # nothing left behind by a publish
+    assert store.verify(d1) is None
+    with pytest.raises(FileNotFoundError, match=f"blob {'0' * 64} is missing"):
+        store.get("0" * 64)
+    store.fs.pipe_file(store._key(d2), b"corrupt")
+    assert store.verify(d2) == hashlib.sha256(b"corrupt").hexdigest()
+    assert store.delete(d2) == len(b"corrupt") and store.delete(d2) == 0
+    store.fs.pipe_file(f"{store.tmp}/leftover.123", b"partial")  # a killed writer's temp key
+    assert store.clear_tmp() == 1 and store.digests() == [d1]
+
+
+def test_config_keeps_urls_and_resolves_file_urls(tmp_path):
+    (tmp_path / "raw").mkdir()
+    (tmp_path / "pipeline.toml").write_text(
+        '[store]\nblobs = "s3://bucket/blobs"\n[executor]\nkind = "dask"\naddress = "tcp://sched:8786"\n'
+        f'processes = false\n[sources.a]\npath = "gs://bucket/raw"\n[sources.b]\npath = "file://{tmp_path}/raw"\n')
+    cfg = load_config(tmp_path / "pipeline.toml")
+    assert cfg.blob_location == "s3://bucket/blobs" and cfg.executor == "dask"
+    assert cfg.address == "tcp://sched:8786" and cfg.processes is False
+    assert cfg.sources == {"a": "gs://bucket/raw", "b": tmp_path / "raw"}
+    (tmp_path / "pipeline.toml").write_text('[executor]\nkind = "ray"\n')
+    with pytest.raises(ConfigError, match="executor.kind must be one of serial, process, dask"):
+        load_config(tmp_path / "pipeline.toml")
+
+
+def _demo_workspace(root: Path, memory_url: str) -> Path:
+    """The demo workspace with its raw clips and its blobs on ``memory://``."""
+    subprocess.run([sys.executable, "-m", "pipeline", "init", str(root), "--demo"], check=True, cwd=REPO,
+                   capture_output=True)
+    fs = fsspec.filesystem("memory")
+    fs.put(str(root / "raw" / "demo"), memory_url[len("memory://") - 1:] + "/raw", recursive=True)
+    toml = root / "pipeline.toml"
+    text = toml.read_text()
+    toml.write_text(text.replace('path = "raw/demo"', f'path = "{memory_url}/raw"')
+                    .replace("[store]\n", f'[store]\nblobs = "{memory_url}/store"\n', 1))
+    shutil.rmtree(root / "raw")  # nothing local is read
+    return root
+
+
+def _run(ws_root: Path, **options):
+    from pipeline.progress import make_reporter
+    from pipeline.runner import RunOptions, run_workspace
+    from pipeline.worker import pin_thread_environment
+    from pipeline.workspace import Workspace
+
+    pin_thread_environment()
+    ws = Workspace.open(ws_root)
+    return ws, run_workspace(ws, RunOptions(**options), make_reporter(log_json=False, quiet=True))
+
+
+def _content(ws) -> dict:
+    m = ws.manifest(readonly=True)
+    try:
+        return m.dump_content()
+    finally:
+        m.close()
+
+
+def test_memory_store_end_to_end_matches_a_local_run(tmp_path, memory_url):
+    local = tmp_path / "local"
+    subprocess.run([sys.executable, "-m", "pipeline", "init", str(local), "--demo"], check=True, cwd=REPO,
+                   capture_output=True)
+    ref, _ = _run(local, executor="serial")
+    ws, summary = _run(_demo_workspace(tmp_path / "mem", memory_url), executor="serial")
+    assert summary.ok and summary.executed == 151
+    assert len(list((tmp_path / "source-cache").rglob("clip_*.npy"))) == 24  # fetched, verified copies
+    assert _content(ws) == _content(ref)  # same keys, lineage and digests as on local disk
+    mem_store = FsspecBlobStore(f"{memory_url}/store")
+    assert mem_store.digest_set() == ref.blobs.digest_set()
+    digest = next(iter(sorted(mem_store.digest_set())))
+    assert mem_store.get(digest) == ref.blobs.get(digest)
+    assert not (tmp_path / "mem" / ".motionpipe" / "cas").exists()  # only the manifest and lock are local
+    # A rescan costs a listing: nothing is rehashed or rerun; a changed remote file reruns its clip.
+    _, again = _run(tmp_path / "mem", executor="serial")
+    assert again.executed == 0
+    fs = fsspec.filesystem("memory")
+    raw = sorted(fs.find(f"{memory_url[len('memory:/'):]}/raw"))[0]
+    import numpy as np
+
+    with fs.open(raw, "rb") as f:
+        joints = np.load(f)
+    with fs.open(raw, "wb") as f:
+        np.save(f, joints * 2)
+    _, changed = _run(tmp_path / "mem", executor="serial", stages=["load_clip"])
+    assert [(s.stage, s.executed) for s in changed.stages] == [("load_clip", 1)]
+
+
+def test_memory_store_with_dask_threads(tmp_path, memory_url):
+    pytest.importorskip("distributed")
+    ref, _ = _run(_demo_workspace(tmp_path / "serial", memory_url + "/a"), executor="serial")
+    root = _demo_workspace(tmp_path / "dask", memory_url + "/b")
+    toml = root / "pipeline.toml"
+    toml.write_text(toml.read_text().replace("[executor]\n", "[executor]\nprocesses = false\n", 1))
+    ws, summary = _run(root, executor="dask", workers=2, batch_size=4)
+    assert summary.ok and summary.executed == 151
+    assert _content(ws) == _content(ref)
+    assert ws.blobs.digest_set() == ref.blobs.digest_set()
+
+
+def test_memory_store_is_refused_for_worker_processes(tmp_path, memory_url):
+    root = _demo_workspace(tmp_path / "ws", memory_url)
+    with pytest.raises(ConfigError, match=r"store.blobs = 'memory://.*' is process-local"):
+        _run(root, executor="process", workers=1)
+
+
+def test_remote_source_files_reach_stages_as_verified_local_copies(tmp_path, memory_url):
+    from pipeline.remote_sources import fetch_source_file
+
+    fs = fsspec.filesystem("memory")
+    url = f"{memory_url}/raw/S001C001P001R001A001.skeleton"
+    fs.pipe_file(url[len("memory:/"):], b"frames")
+    digest = hashlib.sha256(b"frames").hexdigest()
+    local = fetch_source_file(url, "S001C001P001R001A001.skeleton", digest)
+    assert Path(local).read_bytes() == b"frames"
+    assert Path(local).name == "S001C001P001R001A001.skeleton"  # readers that parse file names still work
+    with pytest.raises(SourceError, match="changed since the scan"):
+        fetch_source_file(url, "S001C001P001R001A001.skeleton", hashlib.sha256(b"other").hexdigest())
+    fs.rm_file(url[len("memory:/"):])
+    assert fetch_source_file(url, "S001C001P001R001A001.skeleton", digest) == local  # cached by content
+    with pytest.raises(SourceError, match="disappeared since the scan"):
+        fetch_source_file(url, "S001C001P001R001A001.skeleton", hashlib.sha256(b"new").hexdigest())
+    assert not list((tmp_path / "source-cache").rglob("*.part"))
