@@ -12,6 +12,7 @@ from stages import humanml3d_joints as hml
 from stages import sources as s
 from stages.declare import bind
 from stages.mapping import h36m17, h36m_ltd22, humanact12_mapped
+from stages.preview_stages import preview_stages
 from stages.shard_stages import view_stages
 
 
@@ -23,6 +24,12 @@ def text_id(rel: str) -> str:
 _shards = [st for view in (views.ACTOR, views.ACTOR_HUMANACT12, views.ACTOR_UESTC, views.ACTOR_BABEL)
            for st in view_stages(__name__, view)]
 bind(globals(), _shards)
+
+# Skeleton previews, one per action class (stages/preview_stages.py; docs/previews.md).
+_previews = [st for name, clips in (("preview_humanact12", "humanact12_clip"), ("preview_ntu", "ntu_clip"),
+                                    ("preview_uestc", "uestc_clips"), ("preview_babel", "babel_segments"))
+             for st in preview_stages(__name__, name, clips)]
+bind(globals(), _previews)
 
 dag = Dag(
     "sources",
@@ -51,7 +58,8 @@ dag = Dag(
             ab.babel_clips, ab.babel_label_index, ab.babel_segments,
             s.h36m_expmap_clip, s.h36m_d3_clip, s.h36m_videopose3d_clips, h36m17, h36m_ltd22,
             hml.hml_index_rows, hml.hml_row, hml.hml_rows_by_source, hml.hml_splits, hml.hml_pose_data,
-            hml.hml_crops, hml.hml_mirror, hml.hml_texts_of_original, hml.humanml3d_joints, *_shards],
+            hml.hml_crops, hml.hml_mirror, hml.hml_texts_of_original, hml.humanml3d_joints, *_shards,
+            *_previews],
     description="every raw source through its reader into canonical clip records",
 )
 
