@@ -3,6 +3,10 @@ views -> ``dsag_ntu`` / ``dsag_humanact12`` (stages/action_train_stages.py; docs
 
 ``[params.dsag_ntu]`` / ``[params.dsag_humanact12]``: preset, max_steps, batch_size, seed, kl
 (constant as released, or cyclic as the paper says).
+
+Evaluation: ``recognizer_ntu`` (on ``dsag``) / ``recognizer_ha12`` (on ``dsag_ha12``) train the GRU
+feature extractor on the real shards, and ``eval_dsag_ntu`` / ``eval_dsag_humanact12`` run the 20-seed
+action protocol (``stages/evaluation/eval_stages.py``; ``[params.eval_dsag_*]``, ``[params.recognizer_*]``).
 """
 
 import dataclasses
@@ -11,6 +15,7 @@ from dags import humanact12_xpose, ntu_xpose
 from pipeline import Dag, Input
 from stages import action_train_stages as ats
 from stages.declare import declare
+from stages.evaluation.eval_stages import declare_eval, declare_recognizer
 from stages.train_stages import CHECKPOINT
 
 
@@ -22,6 +27,10 @@ def _trainer(name: str, view: str):
 
 dsag_ntu = _trainer("dsag_ntu", "dsag")
 dsag_humanact12 = _trainer("dsag_humanact12", "dsag_ha12")
+recognizer_ntu = declare_recognizer(__name__, "recognizer_ntu", "dsag")
+recognizer_ha12 = declare_recognizer(__name__, "recognizer_ha12", "dsag_ha12")
+eval_dsag_ntu = declare_eval(__name__, "eval_dsag_ntu", "dsag_ntu", "recognizer_ntu", "dsag")
+eval_dsag_humanact12 = declare_eval(__name__, "eval_dsag_humanact12", "dsag_humanact12", "recognizer_ha12", "dsag_ha12")
 
 
 def _unique(items, key):
@@ -39,5 +48,5 @@ _sources = [dataclasses.replace(src, optional=True) for src in
 dag = Dag("train_dsag",
           sources=_sources,
           stages=_unique([*ntu_xpose.dag.stages, *humanact12_xpose.dag.stages], lambda s: s.name)
-          + [dsag_ntu, dsag_humanact12],
-          description="DSAG on NTU-Xpose and HumanAct12-Xpose (DSAG-layout shards)")
+          + [dsag_ntu, dsag_humanact12, recognizer_ntu, recognizer_ha12, eval_dsag_ntu, eval_dsag_humanact12],
+          description="DSAG on NTU-Xpose and HumanAct12-Xpose (DSAG-layout shards), evaluated")

@@ -28,8 +28,6 @@ def _checkpoint(args: argparse.Namespace, tmp: Path) -> Path:
             raise InputError(f"{args.checkpoint}: no such checkpoint")
         return Path(args.checkpoint)
     from pipeline.workspace import Workspace
-    from stages.train_stages import record_extras, record_to_state
-    from stages.training.checkpoint import save_checkpoint
 
     stage = args.stage or _DEFAULT_STAGE[args.model]
     outputs = Workspace.open(args.workspace).read_outputs(stage)
@@ -40,9 +38,19 @@ def _checkpoint(args: argparse.Namespace, tmp: Path) -> Path:
     meta = record["meta"]
     if meta.get("skipped"):
         raise InputError(f"stage {stage!r} trained nothing: {meta['skipped']}")
+    return checkpoint_from_record(record, tmp / "model.pt")
+
+
+def checkpoint_from_record(record: dict, path: Path) -> Path:
+    """A training stage's checkpoint record (``stages/train_stages.py``) saved as a checkpoint file
+    that ``sample_umcvae`` / ``sample_dsag`` read."""
+    from stages.train_stages import record_extras, record_to_state
+    from stages.training.checkpoint import save_checkpoint
+
+    meta = record["meta"]
     ckpt = {"kind": meta["kind"], "model": record_to_state(record), "config": meta["config"],
             "preset": meta["preset"], "step": meta["step"], **record_extras(record)}
-    return save_checkpoint(tmp / "model.pt", ckpt)
+    return save_checkpoint(path, ckpt)
 
 
 def _save(target: Path, arrays: dict[str, np.ndarray]) -> list[str]:

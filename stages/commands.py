@@ -279,6 +279,18 @@ def register(sub: Any) -> None:
     training_cli.register(sub)
     t2mgpt_sample.register(sub)
 
+    from stages.evaluation import cli as eval_cli
+
+    eval_cli.register(sub)
+
+    from stages.report import cli as report_cli
+
+    report_cli.register(sub)
+
+    from stages.preview import cli as preview_cli
+
+    preview_cli.register(sub)
+
 
 def _extend_verify(sub: Any) -> None:
     """``motionpipe verify --shards DIR``: also check exported shard sets against their shards.json
