@@ -14,7 +14,7 @@ from .digest import digest_json
 
 KEY_LIBRARIES = (
     "numpy", "scipy", "torch", "kornia", "jax", "jaxlib", "jaxopt",
-    "opencv-contrib-python-headless", "OpenImageIO", "smplx",
+    "opencv-contrib-python-headless", "OpenImageIO", "smplx", "pillow", "matplotlib",
 )
 
 

@@ -41,8 +41,7 @@ class StaticKey:
 
 
 def static_key(stage: Stage, params: Any, env: dict[str, Any], env_digest: str) -> StaticKey:
-    module = sys.modules[stage.module]
-    code = code_digest(stage.module, module.__file__)
+    code = stage_code_digest(stage)
     params_json = params_to_json(params)
     params_digest = digest_json(params_json)
     ingredients = {
@@ -53,6 +52,17 @@ def static_key(stage: Stage, params: Any, env: dict[str, Any], env_digest: str) 
     return StaticKey(digest=digest_json(ingredients), version=stage.version, code=code, params=params_json,
                      params_digest=params_digest, env=env, env_digest=env_digest, schema=stage.output.name,
                      schema_version=stage.output.version)
+
+
+def stage_code_digest(stage: Stage) -> CodeDigest:
+    """The code digest of a stage: its function's module, or the union of its ``code_modules``,
+    each with its transitive in-repo imports."""
+    modules = stage.code_modules or (stage.module,)
+    files: dict[str, str] = {}
+    for name in modules:
+        files.update(code_digest(name, sys.modules[name].__file__).files)
+    files = dict(sorted(files.items()))
+    return CodeDigest(digest=digest_json(files), files=files)
 
 
 _SAFE = re.compile(r"[A-Za-z0-9 _./:+=@#,;~!$%&()*\[\]{}<>?^|-]*")

@@ -71,6 +71,7 @@ class Stage:
     expand: bool = False
     group_by: Callable[..., Mapping[str, list[str]]] | None = None
     wants: frozenset[str] = field(default=frozenset())
+    code_modules: tuple[str, ...] = ()  # modules whose code (with their imports) the stage runs; () = func's
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         return self.func(*args, **kwargs)
@@ -108,8 +109,11 @@ class Stage:
 
 def stage(*, name: str, version: str, inputs: Mapping[str, Input | str], output: Schema,
           params: type | None = None, granularity: str = "clip", expand: bool = False,
-          group_by: Callable[..., Mapping[str, list[str]]] | None = None) -> Callable[[Callable[..., Any]], Stage]:
-    """Declare a stage (see module docstring)."""
+          group_by: Callable[..., Mapping[str, list[str]]] | None = None,
+          code_modules: tuple[str, ...] = ()) -> Callable[[Callable[..., Any]], Stage]:
+    """Declare a stage (see module docstring). ``code_modules``: the modules whose code (and
+    in-repo imports) the code digest covers, when that is not the function's own module (a stage
+    a factory declares under a DAG module runs code from elsewhere)."""
 
     def wrap(func: Callable[..., Any]) -> Stage:
         where = f"stage {name!r} ({func.__module__}.{func.__qualname__})"
@@ -141,7 +145,8 @@ def stage(*, name: str, version: str, inputs: Mapping[str, Input | str], output:
         if params is not None and "params" not in wants:
             raise DagError(f"{where}: declares params but the function takes no 'params' argument")
         return Stage(name=name, version=version, func=func, inputs=ports, output=output, params=params,
-                     granularity=granularity, expand=expand, group_by=group_by, wants=wants)
+                     granularity=granularity, expand=expand, group_by=group_by, wants=wants,
+                     code_modules=tuple(code_modules))
 
     return wrap
 

@@ -2,12 +2,16 @@
 
 Workers import a stage by reference (module + attribute), so a stage that a factory builds for a
 DAG must live at an attribute of the DAG module: :func:`declare` names it so, :func:`bind` puts it
-there.
+there. Its code digest, though, covers the code it runs (the function's module and the modules of
+the callables its closure captures, e.g. a view's ``build``), not the DAG module: adding an
+evaluation stage to a training DAG's file must not retrain the model.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import sys
 from typing import Any, Callable
 
 from pipeline import stage
@@ -22,7 +26,34 @@ def declare(module: str, func: Callable[..., Any], name: str, **kwargs: Any):
         return func(*args, **kw)
 
     call.__module__, call.__qualname__, call.__name__ = module, name, name
-    return stage(name=name, **kwargs)(call)
+    return stage(name=name, code_modules=code_modules(func), **kwargs)(call)
+
+
+def code_modules(func: Callable[..., Any]) -> tuple[str, ...]:
+    """The project modules ``func`` runs code from: its own, and those of the functions (also
+    inside dataclass instances, one level deep) its closure captures; sorted."""
+    found = {func.__module__}
+    for cell in func.__closure__ or ():
+        try:
+            value = cell.cell_contents
+        except ValueError:  # an empty cell
+            continue
+        members = [getattr(value, f.name) for f in dataclasses.fields(value)] \
+            if dataclasses.is_dataclass(value) and not isinstance(value, type) else [value]
+        found.update(m.__module__ for m in members if callable(m) and isinstance(getattr(m, "__module__", None), str))
+    own = func.__module__.split(".")[0]
+    project = {own, *(m.split(".")[0] for m in found if _in_project(m, own))}
+    return tuple(sorted(m for m in found if m.split(".")[0] in project and getattr(sys.modules.get(m), "__file__", None)))
+
+
+def _in_project(module: str, own: str) -> bool:
+    """Whether ``module`` sits beside ``own``'s package (same folder), not in an installed library."""
+    from pathlib import Path
+
+    here, there = sys.modules.get(own), sys.modules.get(module.split(".")[0])
+    if here is None or there is None or not getattr(here, "__file__", None) or not getattr(there, "__file__", None):
+        return False
+    return Path(there.__file__).resolve().parent.parent == Path(here.__file__).resolve().parent.parent
 
 
 def bind(namespace: dict[str, Any], stages: list) -> list:

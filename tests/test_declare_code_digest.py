@@ -1,0 +1,49 @@
+"""Code digests of factory-declared stages cover the code they run, not the DAG module they are
+bound to: adding an evaluation stage to a training DAG's file must not retrain its models."""
+
+from dataclasses import dataclass
+from typing import Callable
+
+from pipeline.keys import stage_code_digest
+from stages.declare import code_modules
+
+
+def test_trainer_digest_leaves_out_the_dag_module_and_its_eval_stages():
+    from dags import train_umcvae
+
+    files = stage_code_digest(train_umcvae.umcvae_humanact12).files
+    assert "stages/action_train_stages.py" in files
+    assert "dags/train_umcvae.py" not in files
+    assert not any(f.startswith("stages/evaluation/") for f in files)
+
+
+def test_eval_stage_digest_covers_the_evaluation_code():
+    from dags import train_umcvae
+
+    files = stage_code_digest(train_umcvae.eval_umcvae_humanact12).files
+    assert "stages/evaluation/eval_stages.py" in files
+
+
+def test_a_views_build_function_in_a_dag_module_is_covered():
+    from dags import train_t2mgpt
+
+    files = stage_code_digest(train_t2mgpt.t2m_codes_samples).files
+    assert "dags/views.py" in files and "stages/shard_stages.py" in files
+
+
+@dataclass(frozen=True)
+class _Holder:
+    build: Callable
+
+
+def test_code_modules_follow_captured_callables_but_not_installed_libraries():
+    import json
+
+    from stages.shards import format as shard_format
+
+    holder = _Holder(build=shard_format.encode_sample)
+
+    def run():
+        return holder.build, json.dumps
+
+    assert code_modules(run) == tuple(sorted({run.__module__, "stages.shards.format"}))  # not json
