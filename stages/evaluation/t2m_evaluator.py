@@ -1,5 +1,5 @@
 """Text–motion matching evaluator for text-to-motion metrics: the modules, the text inputs, and our own
-contrastively trained evaluator (docs/evaluation_parts/text_to_motion.md).
+contrastively trained evaluator (docs/evaluation.md).
 
 Architecture (humanml3d_t2mgpt.md §5.7; the released ``text_mot_match`` modules' names and shapes, so
 the official ``finest.tar`` loads into the same classes, :mod:`stages.evaluation.t2m_official`):

@@ -1,4 +1,4 @@
-"""Text-to-motion evaluation stages of the ``train_t2mgpt`` DAG (docs/evaluation_parts/text_to_motion.md).
+"""Text-to-motion evaluation stages of the ``train_t2mgpt`` DAG (docs/evaluation.md).
 
 * ``t2m_evaluator`` (global, on ``hml263_shards`` + ``hml263_shard_set``): trains our text–motion
   evaluator (:mod:`stages.evaluation.t2m_evaluator`) on the train split's caption/motion items,
