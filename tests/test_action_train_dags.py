@@ -34,6 +34,10 @@ batch_size = 4
 max_steps = 10
 batch_size = 4
 lambda_kl = 1e-6
+[params.recognizer_humanact12]
+max_steps = 10
+[params.recognizer_uestc]
+max_steps = 10
 """
 
 DSAG_TOML = """[run]
@@ -49,6 +53,8 @@ classes = "all"
 [params.dsag_ntu]
 max_steps = 5
 batch_size = 2
+[params.recognizer_ntu]
+max_steps = 10
 """
 
 
@@ -108,7 +114,7 @@ def test_babel_segments_view_trains_umcvae(tmp_path: Path):
                        "uestc_names": "none", "uestc_frames": "none", "uestc_classes": "none", "amass": "amass",
                        "babel": "babel/babel_v1.0_release", "babel_labels": "babel"}.items():
         toml += [f"[sources.{name}]", f'path = "raw/{path}"']
-    toml += ["[params.umcvae_babel]", "max_steps = 5", "batch_size = 4"]
+    toml += ["[params.umcvae_babel]", "max_steps = 5", "batch_size = 4", "[params.recognizer_babel]", "max_steps = 5"]
     (tmp_path / "pipeline.toml").write_text("\n".join(toml) + "\n")
     mp("-C", str(tmp_path), "run", check=False)  # HumanAct12 / UESTC trainers are skipped (no files)
     w = Workspace.open(tmp_path)
