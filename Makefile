@@ -17,13 +17,29 @@ $(STAMP): requirements.lock pyproject.toml
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+# `make demo` (docs/demo.md): the synthetic workspace (every source, Xpose included, demo-sized
+# training parameters), the `all` DAG (sources -> refinement -> features -> shards -> training ->
+# evaluation -> previews), the HumanML3D export and its check, and the HTML report. The exports
+# and the report are redone only when the run changed something (the state digest in DEMO_DONE).
+# NOTE (lead): the `report -o` line needs the `motionpipe report` command (being added); until it
+# lands `make demo` stops at that line, after the run and the exports.
+MP        := $(VENV)/bin/motionpipe
+DEMO_DONE := $(DEMO)/.demo-done
+
 demo: $(STAMP)
-	test -f $(DEMO)/pipeline.toml || $(VENV)/bin/motionpipe init $(DEMO) --synthetic
-	$(VENV)/bin/motionpipe -C $(DEMO) run
-	$(VENV)/bin/motionpipe -C $(DEMO) run --dag humanml3d
-	$(VENV)/bin/motionpipe -C $(DEMO) export hml3d --out $(DEMO)/HumanML3D --overwrite
-	$(VENV)/bin/motionpipe validate hml3d $(DEMO)/HumanML3D
-	$(VENV)/bin/motionpipe -C $(DEMO) status
+	@test -f $(DEMO)/pipeline.toml || $(MP) init $(DEMO) --synthetic
+	$(MP) -C $(DEMO) run --dag all
+	@if $(PY) -m pipeline.stamp $(DEMO) --check $(DEMO_DONE); then \
+	  echo "demo is up to date: nothing to run (report: $(DEMO)/report/index.html)"; \
+	else \
+	  set -ex; rm -f $(DEMO_DONE); \
+	  $(MP) -C $(DEMO) export hml3d --out $(DEMO)/HumanML3D --overwrite; \
+	  $(MP) validate hml3d $(DEMO)/HumanML3D; \
+	  $(MP) -C $(DEMO) report -o $(DEMO)/report; \
+	  $(MP) -C $(DEMO) status; \
+	  $(PY) -m pipeline.stamp $(DEMO) --write $(DEMO_DONE); \
+	  set +x; echo "demo report: $(DEMO)/report/index.html"; \
+	fi
 
 bench: $(STAMP)
 	$(PY) bench/bench_plan_noop.py

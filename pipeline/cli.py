@@ -25,8 +25,11 @@ def _print_json(value: Any) -> None:
 def cmd_init(args: argparse.Namespace) -> int:
     from .scaffold import init_workspace
 
-    example = "sources" if args.synthetic else ("demo" if args.demo else args.example)
-    path = init_workspace(Path(args.dir), example=example, force=args.force)
+    example = "all" if args.synthetic else ("demo" if args.demo else args.example)
+    options = {"clips": args.clips} if args.clips is not None else {}
+    if options and not example:
+        raise MotionpipeError("init: --clips needs --synthetic or --example")
+    path = init_workspace(Path(args.dir), example=example, force=args.force, **options)
     print(f"workspace ready: {path}")
     print(f"next: motionpipe -C {args.dir} run")
     return 0
@@ -231,8 +234,10 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--demo", action="store_true", help="generate the toy demo clips (the 'demo' DAG)")
     g.add_argument("--synthetic", action="store_true",
-                   help="generate synthetic raw datasets in their native formats (the 'sources' DAG)")
+                   help="generate every synthetic raw dataset in its native format, with demo-sized "
+                        "training parameters (the 'all' DAG: what `make demo` runs)")
     g.add_argument("--example", metavar="DAG", help="generate the example data of dags/DAG.py")
+    p.add_argument("--clips", type=int, metavar="N", help="example clips per source (default: the example's own)")
     p.add_argument("--force", action="store_true", help="overwrite an existing pipeline.toml")
     p.set_defaults(func=cmd_init)
 
@@ -244,7 +249,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="bring the DAG's outputs up to date")
     selection(p)
-    p.add_argument("--executor", choices=["serial", "process"], help="override executor.kind")
+    p.add_argument("--executor", choices=["serial", "process", "dask"],
+                   help="override executor.kind (dask: executor.address or a LocalCluster; docs/scale-out.md)")
     p.add_argument("--workers", type=int, metavar="N", help="override executor.workers")
     p.add_argument("--batch-size", type=int, metavar="N", help="clips per task (default automatic)")
     g = p.add_mutually_exclusive_group()
