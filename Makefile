@@ -21,8 +21,6 @@ test: $(STAMP)
 # training parameters), the `all` DAG (sources -> refinement -> features -> shards -> training ->
 # evaluation -> previews), the HumanML3D export and its check, and the HTML report. The exports
 # and the report are redone only when the run changed something (the state digest in DEMO_DONE).
-# NOTE (lead): the `report -o` line needs the `motionpipe report` command (being added); until it
-# lands `make demo` stops at that line, after the run and the exports.
 MP        := $(VENV)/bin/motionpipe
 DEMO_DONE := $(DEMO)/.demo-done
 
@@ -49,6 +47,7 @@ bench: $(STAMP)
 	$(PY) bench/bench_shard_format.py
 	$(PY) bench/bench_shards.py
 	$(PY) bench/bench_t2mgpt_vq_step.py --quick
+	$(PY) bench/bench_dask.py --repeat 1
 
 clean:
 	rm -rf $(VENV) build .pytest_cache

@@ -219,3 +219,27 @@ def test_unknown_protocol_settings_are_refused_up_front(tmp_path: Path):
                       (ProtocolParams(normalise="metres"), "normalise")):
         with pytest.raises(EvaluationError, match=word):
             run_protocol(tmp_path / "model.pt", {}, tmp_path / "shards", bad)
+
+
+def test_eval_stage_skips_a_split_of_one_clip(umcvae_ws: Path, monkeypatch):
+    from stages.evaluation import action_protocol
+    from stages.evaluation.eval_stages import ActionEvalParams, evaluate_stage
+
+    real_read = action_protocol.read_real
+
+    def one_clip(folder, split):
+        view, real, names = real_read(folder, split)
+        return view, action_protocol.MotionSet(real.joints[:1], real.labels[:1], real.lengths[:1], real.valid[:1],
+                                               real.keys[:1]), names
+
+    monkeypatch.setattr(action_protocol, "read_real", one_clip)
+    ws = Workspace.open(umcvae_ws)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        out = evaluate_stage(shards=dict(ws.read_outputs("actor_humanact12_shards").items()),
+                             shard_set={"*": ws.read_outputs("actor_humanact12_shard_set")["*"]},
+                             model={"*": ws.read_outputs("umcvae_humanact12")["*"]},
+                             recognizer={"*": ws.read_outputs("recognizer_humanact12")["*"]},
+                             params=ActionEvalParams(seeds=1), model_stage="umcvae_humanact12",
+                             recognizer_stage="recognizer_humanact12")
+    assert "1 real clip(s)" in out["metrics"]["skipped"] and "at least 2" in out["metrics"]["skipped"]

@@ -51,6 +51,10 @@ class EvaluationError(MotionpipeError):
     """The protocol cannot run on these inputs; the message names the input and why."""
 
 
+class TooFewClips(EvaluationError):
+    """The real split holds fewer than two clips: no covariance, so no FID (a stage skips)."""
+
+
 @dataclass(frozen=True)
 class ProtocolParams:
     """Settings of the action-conditioned protocol (all recorded in the metrics JSON)."""
@@ -314,8 +318,9 @@ def run_protocol(checkpoint: Path, recognizer_record: dict, shard_folder: Path, 
         keep = np.flatnonzero(~np.isin(real_all.labels, dropped))
         real_all = MotionSet([real_all.joints[i] for i in keep], real_all.labels[keep], real_all.lengths[keep],
                              [real_all.valid[i] for i in keep], [real_all.keys[i] for i in keep])
-    if not len(real_all.keys):
-        raise EvaluationError(f"{shard_folder}: no real clip of a class the model can generate")
+    if len(real_all.keys) < 2:
+        raise TooFewClips(f"{shard_folder}: {len(real_all.keys)} real clip(s) of a class the model can generate "
+                          f"in split {params.split!r}; the protocol needs at least 2 (FID fits a covariance)")
     if params.real_crop == "model_frames":  # ACTOR compares motions of the generated length
         real_all = centre_crop(real_all, model_frames)
     if int(real_all.labels.max()) >= num_classes:

@@ -64,7 +64,7 @@ def skipped_output(reason: str, **what: Any) -> dict:
 def evaluate_stage(model: Any, recognizer: Any, shards: Any, shard_set: dict, params: ActionEvalParams, *,
                    model_stage: str, recognizer_stage: str) -> dict:
     """The body of an ``eval_*`` stage (global): inputs as the engine passes them ({"*": record})."""
-    from stages.evaluation.action_protocol import EvaluationError, evaluate_record
+    from stages.evaluation.action_protocol import EvaluationError, TooFewClips, evaluate_record
     from stages.evaluation.lengths import length_plot_png
     from stages.train_stages import materialise
 
@@ -79,6 +79,9 @@ def evaluate_stage(model: Any, recognizer: Any, shards: Any, shard_set: dict, pa
         folder = materialise(shards, shard_set["*"], Path(tmp) / "shards")
         try:
             out = evaluate_record(m, r, folder, params)
+        except TooFewClips as exc:
+            return skipped_output(f"{model_stage} on {view}: {exc}; nothing evaluated", model={"stage": model_stage},
+                                  evaluator={"stage": recognizer_stage}, dataset={"view": view})
         except EvaluationError as exc:
             raise EvaluationError(f"{model_stage} on {view}: {exc}") from None
     out["model"] = model_info(m, stage=model_stage)
