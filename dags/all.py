@@ -74,7 +74,10 @@ DEMO_RULES: tuple[tuple[str, dict[str, object]], ...] = (
     ("umcvae_", {"preset": "tiny", "max_steps": 100, "batch_size": 8}),    # ~0.06-0.2 s a step
     ("dsag_", {"preset": "tiny", "max_steps": 60, "batch_size": 8}),       # ~0.35-0.9 s a step
     ("recognizer_", {"max_steps": 100, "batch_size": 16}),
-    ("eval_", {"seeds": 2, "repeats": 2}),                                 # ACTOR / T2M: 20
+    ("eval_t2mgpt", {"repeats": 2, "batch_size": 8, "diversity_times": 4,   # T2M-GPT: 20 repeats, batches of
+                     "mm_texts": 4, "mm_generations": 4, "mm_pairs": 2}),     # 32, 300 pairs, 30 x 10 (the demo's
+                                                                              # test split has ~10 clips)
+    ("eval_", {"seeds": 2}),                                               # ACTOR: 20
 )
 
 

@@ -67,7 +67,7 @@ def _empty(text: str) -> str:
 
 
 def _fps(pairs: list[list[Any]]) -> str:
-    return ", ".join(f"{v:.8g} ({n})" for v, n in pairs)
+    return ", ".join(f"{v:.5g} ({n})" for v, n in pairs)
 
 
 def _overview(d: dict[str, Any]) -> str:
