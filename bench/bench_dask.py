@@ -208,7 +208,7 @@ def overhead(root: Path, args: argparse.Namespace) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--clips", type=int, default=64, help="clips of the CPU-bound stages (default 64)")
+    p.add_argument("--clips", type=int, default=256, help="clips of the CPU-bound stages (default 256)")
     p.add_argument("--frames", type=int, default=2000, help="frames per joint clip (default 2000)")
     p.add_argument("--trivial", type=int, default=2000, help="clips of the overhead part (default 2000)")
     p.add_argument("--repeat", type=int, default=2, help="runs per configuration (best / median; default 2)")
