@@ -120,6 +120,20 @@ def resolve_dataset(args: argparse.Namespace, tmp: Path) -> tuple[Path, dict]:
     return materialise(dict(shards.items()), shard_set, tmp / "shards"), {"stage": f"{name}_shards"}
 
 
+def read_record_file(path: Path, what: str) -> dict:
+    """A checkpoint record saved as a file (``--save-evaluator``, the engine's record encoding);
+    ``InputError`` naming the file when it is not ``what``."""
+    from pipeline.codec import decode
+
+    try:
+        record = decode(path.read_bytes())
+    except ValueError as exc:
+        raise InputError(f"eval: --evaluator {path}: not {what} ({exc})") from None
+    if not isinstance(record, dict) or "weights" not in record or "meta" not in record:
+        raise InputError(f"eval: --evaluator {path}: not {what} (no weights/meta)")
+    return record
+
+
 def resolve_evaluator(args: argparse.Namespace, view: str) -> tuple[dict, dict]:
     """(the recognizer record, the ``evaluator`` source entry): ``--evaluator`` a file holding a
     record (``--save-evaluator`` writes one) or a stage; default the view's recognizer stage."""
@@ -128,15 +142,7 @@ def resolve_evaluator(args: argparse.Namespace, view: str) -> tuple[dict, dict]:
         raise InputError(f"eval: no default recognizer for view {view!r}; pass --evaluator STAGE_OR_FILE")
     path = Path(name)
     if path.is_file():
-        from pipeline.codec import decode
-
-        try:
-            record = decode(path.read_bytes())
-        except ValueError as exc:
-            raise InputError(f"eval: --evaluator {name}: not a recognizer record ({exc})") from None
-        if not isinstance(record, dict) or "weights" not in record or "meta" not in record:
-            raise InputError(f"eval: --evaluator {name}: not a recognizer record (no weights/meta)")
-        source = {"file": str(name)}
+        record, source = read_record_file(path, "a recognizer record"), {"file": str(name)}
     else:
         dag = "train_dsag" if view.startswith("dsag") else "train_umcvae"
         record = _stage_record(args, name, "--evaluator", f"run 'motionpipe run --dag {dag}' first, or pass a "

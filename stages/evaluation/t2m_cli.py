@@ -146,15 +146,9 @@ def resolve_evaluator(args: argparse.Namespace, mean: np.ndarray, std: np.ndarra
     name = args.evaluator or "t2m_evaluator"
     path = Path(name)
     if path.is_file():
-        from pipeline.codec import decode
+        from stages.evaluation.cli import read_record_file
 
-        try:
-            record = decode(path.read_bytes())
-        except ValueError as exc:
-            raise InputError(f"eval: --evaluator {name}: not an evaluator record ({exc})") from None
-        if not isinstance(record, dict) or "weights" not in record or "meta" not in record:
-            raise InputError(f"eval: --evaluator {name}: not an evaluator record (no weights/meta)")
-        source = {"file": name}
+        record, source = read_record_file(path, "an evaluator record"), {"file": name}
     else:
         record, source = _workspace_record(args, name, "--evaluator"), {"stage": name}
     try:

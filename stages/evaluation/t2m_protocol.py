@@ -162,6 +162,22 @@ def _retrieval(prefix: str, texts: np.ndarray, motions: np.ndarray, p: ProtocolP
     out[f"{prefix}matching_score"] = metrics.matching_score(texts, motions, batch=p.batch_size)
 
 
+def _shared_metrics(t: np.ndarray, m: np.ndarray, g: np.ndarray, p: ProtocolParams,
+                    rng: np.random.Generator) -> dict[str, Any]:
+    """One repetition's metrics common to both protocols, from text (t), real (m) and generated or
+    reconstructed (g) motion embeddings: R-precision and matching score of both, FID, diversity."""
+    from stages.evaluation import metrics
+
+    times = _diversity_times(len(m), p)
+    out: dict[str, Any] = {}
+    _retrieval("", t, g, p, out)
+    _retrieval("real_", t, m, p, out)
+    out["fid"] = _fid(m, g)
+    out["real_diversity"] = metrics.diversity_t2m(m, times, rng)
+    out["diversity"] = metrics.diversity_t2m(g, times, rng)
+    return out
+
+
 def _fid(real: np.ndarray, other: np.ndarray) -> float | None:
     from stages.evaluation import metrics
 
@@ -198,13 +214,7 @@ def evaluate_generation(items: Sequence[EvalItem], evaluator: Any,
                 lengths["generated"] += [m.shape[0] for m in motions]
         t, m, g = np.concatenate(et), np.concatenate(em), np.concatenate(eg)
         rng = np.random.default_rng([p.seed + r, 0xD1F])
-        times = _diversity_times(len(m), p)
-        out: dict[str, Any] = {}
-        _retrieval("", t, g, p, out)
-        _retrieval("real_", t, m, p, out)
-        out["fid"] = _fid(m, g)
-        out["real_diversity"] = metrics.diversity_t2m(m, times, rng)
-        out["diversity"] = metrics.diversity_t2m(g, times, rng)
+        out = _shared_metrics(t, m, g, p, rng)
         n_mm = min(p.mm_texts, len(texts))
         if n_mm > 0:
             runs = [g[:n_mm]]
@@ -243,13 +253,7 @@ def evaluate_reconstruction(items: Sequence[EvalItem], evaluator: Any,
                 rec_j.append(recover_from_ric(np.asarray(rec[:n], np.float32)))
         t, m, g = np.concatenate(et), np.concatenate(em), np.concatenate(eg)
         rng = np.random.default_rng([p.seed + r, 0xD1F])
-        times = _diversity_times(len(m), p)
-        out: dict[str, Any] = {}
-        _retrieval("", t, g, p, out)
-        _retrieval("real_", t, m, p, out)
-        out["fid"] = _fid(m, g)
-        out["real_diversity"] = metrics.diversity_t2m(m, times, rng)
-        out["diversity"] = metrics.diversity_t2m(g, times, rng)
+        out = _shared_metrics(t, m, g, p, rng)
         pj, tj = np.concatenate(rec_j), np.concatenate(real_j)
         out["mpjpe_mm"] = metrics.mpjpe(pj, tj, scale_to_mm=1000.0)
         out["mpjpe_root_aligned_mm"] = metrics.mpjpe(pj, tj, scale_to_mm=1000.0, root_aligned=True)
