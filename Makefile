@@ -27,7 +27,7 @@ DEMO_DONE := $(DEMO)/.demo-done
 demo: $(STAMP)
 	@test -f $(DEMO)/pipeline.toml || $(MP) init $(DEMO) --synthetic
 	$(MP) -C $(DEMO) run --dag all
-	@if $(PY) -m pipeline.stamp $(DEMO) --check $(DEMO_DONE); then \
+	@if test -f $(DEMO)/report/index.html && $(PY) -m pipeline.stamp $(DEMO) --check $(DEMO_DONE); then \
 	  echo "demo is up to date: nothing to run (report: $(DEMO)/report/index.html)"; \
 	else \
 	  set -ex; rm -f $(DEMO_DONE); \

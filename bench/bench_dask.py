@@ -12,7 +12,7 @@ Not a test: it prints figures. Two parts:
 2. **Overhead** per action on trivial stages (``bench/_toy.py``, as ``bench_executor_overhead.py``):
    process vs Dask, 2 workers, automatic batch size and batch size 1, steady state.
 
-    .venv/bin/python bench/bench_dask.py                  # 64 clips x 2000 frames; 2000 trivial clips
+    .venv/bin/python bench/bench_dask.py                  # 256 clips x 2000 frames; 2000 trivial clips
     .venv/bin/python bench/bench_dask.py --clips 32 --frames 1000 --trivial 1000 --repeat 1
 """
 

@@ -5,8 +5,9 @@ views -> ``dsag_ntu`` / ``dsag_humanact12`` (stages/action_train_stages.py; docs
 (constant as released, or cyclic as the paper says).
 
 Evaluation: ``recognizer_ntu`` (on ``dsag``) / ``recognizer_ha12`` (on ``dsag_ha12``) train the GRU
-feature extractor on the real shards, and ``eval_dsag_ntu`` / ``eval_dsag_humanact12`` run the 20-seed
-action protocol (``stages/evaluation/eval_stages.py``; ``[params.eval_dsag_*]``, ``[params.recognizer_*]``).
+feature extractor on the real shards, and ``eval_dsag_ntu`` / ``eval_dsag_humanact12`` run the action
+protocol (20 seeds for a paper-preset model, 3 for tiny, unless ``seeds`` is set;
+``stages/evaluation/eval_stages.py``; ``[params.eval_dsag_*]``, ``[params.recognizer_*]``).
 """
 
 import dataclasses

@@ -7,9 +7,9 @@
 and BABEL, as the seed papers).
 
 Evaluation: ``recognizer_humanact12`` / ``recognizer_uestc`` / ``recognizer_babel`` train the GRU
-feature extractor on each view's real shards, and ``eval_umcvae_<dataset>`` runs the 20-seed action
-protocol on the trained model (``stages/evaluation/eval_stages.py``; ``[params.eval_umcvae_*]``,
-``[params.recognizer_*]``).
+feature extractor on each view's real shards, and ``eval_umcvae_<dataset>`` runs the action protocol
+(20 seeds for a paper-preset model, 3 for tiny, unless ``seeds`` is set) on the trained model
+(``stages/evaluation/eval_stages.py``; ``[params.eval_umcvae_*]``, ``[params.recognizer_*]``).
 """
 
 from dags import sources

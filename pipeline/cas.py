@@ -53,6 +53,16 @@ class BlobStore:
         final = self._path(digest)
         if os.path.isfile(final):
             return digest
+        try:
+            self._publish(digest, final, data)
+        except FileNotFoundError:
+            if not self._made:
+                raise
+            self._made.clear()  # folders removed since they were cached (a long-lived Dask worker's store)
+            self._publish(digest, final, data)
+        return digest
+
+    def _publish(self, digest: str, final: str, data: bytes) -> None:
         prefix = digest[:2]
         if prefix not in self._made:
             os.makedirs(os.path.join(self._cas, prefix), exist_ok=True)
@@ -73,7 +83,6 @@ class BlobStore:
             except FileNotFoundError:
                 pass
             raise
-        return digest
 
     def get(self, digest: str) -> bytes:
         try:

@@ -43,6 +43,20 @@ def _exit_when_gone(pid: int, created: float, poll: float = 0.5) -> None:
         time.sleep(poll)
 
 
+def _check_address(address: str) -> None:
+    """A malformed address is a config error (``Client`` would fail slowly, with a traceback)."""
+    from distributed.comm import get_address_host_port, parse_address
+    from distributed.comm.registry import get_backend
+
+    try:
+        scheme, _ = parse_address(address)
+        get_backend(scheme)  # "unknown address scheme 'http'"
+        if scheme != "inproc":  # in-process addresses have no port
+            get_address_host_port(address)  # "missing port number"
+    except ValueError as exc:
+        raise ConfigError(f"executor.address: {exc} (expected tcp://host:port)") from None
+
+
 class MotionpipeWorkerPlugin(WorkerPlugin):
     """Worker set-up: import paths, one thread per library, and (LocalCluster worker processes)
     exit when the coordinator process disappears."""
@@ -80,6 +94,7 @@ class DaskExecutor(Executor):
         coordinator = None
         try:
             if address:
+                _check_address(address)
                 self._client = Client(address, set_as_default=False)  # distributed.comm.timeouts.connect
             else:
                 self._cluster = LocalCluster(
@@ -95,15 +110,22 @@ class DaskExecutor(Executor):
             self.shutdown()
             raise ConfigError(f"executor.address: cannot reach the Dask scheduler {address!r}: {exc}"
                               if address else f"cannot start a Dask LocalCluster: {exc}") from None
-        self._client.register_plugin(MotionpipeWorkerPlugin(list(python_path), coordinator))
-        self._default_workers = max(1, workers)
-        # Results are gathered on the client's event loop as tasks finish, several at a time (one
-        # blocking ``result()`` per task from a callback thread would serialise the round trips).
-        self._done = as_completed(loop=self._client.loop, with_results=True, raise_errors=False)
-        self._drainer = threading.Thread(target=self._drain, daemon=True, name="motionpipe-dask-results")
-        self._drainer.start()
-        if address:
-            self._check_environment(list(env_libraries))
+        except BaseException:  # Ctrl-C or a dask error while starting: close what was started
+            self.shutdown()
+            raise
+        try:
+            self._client.register_plugin(MotionpipeWorkerPlugin(list(python_path), coordinator))
+            self._default_workers = max(1, workers)
+            # Results are gathered on the client's event loop as tasks finish, several at a time (one
+            # blocking ``result()`` per task from a callback thread would serialise the round trips).
+            self._done = as_completed(loop=self._client.loop, with_results=True, raise_errors=False)
+            self._drainer = threading.Thread(target=self._drain, daemon=True, name="motionpipe-dask-results")
+            self._drainer.start()
+            if address:
+                self._check_environment(list(env_libraries))
+        except BaseException:
+            self.shutdown()
+            raise
 
     def _check_environment(self, libraries: list[str]) -> None:
         """Workers of an existing cluster must match the coordinator's environment, or cache keys lie."""
@@ -114,7 +136,6 @@ class DaskExecutor(Executor):
                 what = ", ".join(f"{k} {theirs['libraries'].get(k)} vs {mine['libraries'][k]}" for k in diff)  # type: ignore[index]
                 if theirs["python"] != mine["python"] or theirs["machine"] != mine["machine"]:
                     what = f"{theirs['python']}/{theirs['machine']} vs {mine['python']}/{mine['machine']}; " + what
-                self.shutdown()
                 raise MotionpipeError(f"dask worker {worker}: environment differs from the coordinator's "
                                       f"({what}); install the same requirements.lock on every worker")
 
@@ -168,17 +189,17 @@ class DaskExecutor(Executor):
         for future in pending:  # nobody waits for a result that will not come
             if not future.done():
                 future.set_exception(CancelledError("the Dask executor was shut down"))
+        client = getattr(self, "_client", None)
+        done = getattr(self, "_done", None)
+        if client is not None and cancel_futures and done is not None:
+            try:  # before joining the drainer, which waits while tasks are in flight
+                client.cancel(list(done.futures))
+            except (OSError, RuntimeError, TimeoutError):
+                pass
         drainer = getattr(self, "_drainer", None)
         if drainer is not None and drainer is not threading.current_thread():
             drainer.join(timeout=1)
-        client = getattr(self, "_client", None)
         if client is not None:
-            done = getattr(self, "_done", None)
-            if cancel_futures and done is not None:
-                try:
-                    client.cancel(list(done.futures))
-                except (OSError, RuntimeError, TimeoutError):
-                    pass
             client.close()
         if self._cluster is not None:
             self._cluster.close()

@@ -31,7 +31,11 @@ _CHUNK = 1 << 20
 def _fs_and_root(url: str) -> tuple[Any, str]:
     from fsspec.core import url_to_fs
 
-    fs, root = url_to_fs(url)
+    try:
+        fs, root = url_to_fs(url)
+    except (ImportError, ValueError) as exc:  # "Install s3fs to access S3", "Protocol not known: x"
+        raise SourceError(f"source {url!r}: cannot open it: {exc} (its fsspec backend must be installed "
+                          f"on the coordinator and every worker)") from None
     return fs, root.rstrip("/")
 
 

@@ -113,8 +113,13 @@ class Runner:
     def executor(self) -> Executor:
         if self._executor is None:
             cfg = self.ws.config
-            self._executor = make_executor(self.kind, self.workers, address=cfg.address, processes=cfg.processes,
-                                           python_path=self.ws.import_paths(), env_libraries=cfg.env_libraries)
+            try:
+                self._executor = make_executor(self.kind, self.workers, address=cfg.address, processes=cfg.processes,
+                                               python_path=self.ws.import_paths(), env_libraries=cfg.env_libraries)
+            except ConfigError as exc:
+                if str(exc).startswith("executor."):  # a key of this toml (executor.address): name the file
+                    raise ConfigError(f"{cfg.path.name}: {exc}") from None
+                raise
         return self._executor
 
     def _check_process_local(self) -> None:

@@ -27,6 +27,7 @@ import secrets
 from typing import Any, Iterator
 
 from .cas import BlobStore
+from .errors import ConfigError
 
 ATOMIC_PUT_PROTOCOLS = frozenset({"s3", "s3a", "gs", "gcs", "az", "abfs", "abfss", "adl", "oss", "memory"})
 _URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]*://|::")
@@ -95,7 +96,11 @@ class FsspecBlobStore:
         from fsspec.core import url_to_fs
 
         self.url = url.rstrip("/")
-        self.fs, root = url_to_fs(self.url, **storage_options)
+        try:
+            self.fs, root = url_to_fs(self.url, **storage_options)
+        except (ImportError, ValueError) as exc:  # "Install s3fs to access S3", "Protocol not known: x"
+            raise ConfigError(f"store.blobs {self.url!r}: cannot open it: {exc} (its fsspec backend must be "
+                              f"installed on the coordinator and every worker)") from None
         self.root = root.rstrip("/")
         self.cas = f"{self.root}/cas"
         self.tmp = f"{self.root}/tmp"

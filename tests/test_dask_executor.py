@@ -244,4 +244,29 @@ def test_unreachable_scheduler_is_a_clear_error(toy):
     set_executor(toy.root, address="tcp://127.0.0.1:9")
     out = toy.run("--executor", "dask", check=False, env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"})
     assert out.returncode == 2
-    assert "cannot reach the Dask scheduler 'tcp://127.0.0.1:9'" in out.stderr
+    assert "pipeline.toml: executor.address: cannot reach the Dask scheduler 'tcp://127.0.0.1:9'" in out.stderr
+    toml = toy.root / "pipeline.toml"
+    toml.write_text(toml.read_text().replace('"tcp://127.0.0.1:9"', '"http://127.0.0.1:9"'))
+    out = toy.run("--executor", "dask", check=False)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "pipeline.toml: executor.address: unknown address scheme 'http'" in out.stderr
+
+
+def test_a_failure_while_starting_closes_the_local_cluster(monkeypatch):
+    from pipeline import dask_executor
+
+    closed = []
+
+    class Recording(dask_executor.LocalCluster):
+        def close(self, *args, **kwargs):
+            closed.append(self)
+            return super().close(*args, **kwargs)
+
+    def broken_setup(self, *args, **kwargs):
+        raise KeyboardInterrupt  # Ctrl-C while the cluster starts
+
+    monkeypatch.setattr(dask_executor, "LocalCluster", Recording)
+    monkeypatch.setattr(dask_executor.MotionpipeWorkerPlugin, "__init__", broken_setup)
+    with pytest.raises(KeyboardInterrupt):
+        dask_executor.DaskExecutor(1, processes=False)
+    assert len(closed) == 1 and closed[0].status.name == "closed"

@@ -132,6 +132,7 @@ def test_eval_stage_records_every_metric_and_setting(umcvae_ws: Path):
     assert p["seeds"] == SEEDS and p["seed_values"] == [0, 1] and p["split"] == "train"
     assert (p["diversity_pairs"], p["multimodality_pairs"], p["num_seq_max"]) == (200, 20, 3000)
     assert p["mmd_variants"] == ["sa_gcn", "dsag_mugl"] and p["mmd_modes"] == ["a", "s"]
+    assert p["mmd_settings_seed0"]["sa_gcn"]["a"]["rng"] == 0  # the subsampling seed, not "caller Generator"
     assert p["generated_counts_seed0"] == m["dataset"]["counts"]  # ACTOR: one generated per real clip
     met = m["metrics"]
     for key in ("accuracy", "fid", "diversity", "multimodality"):

@@ -102,6 +102,21 @@ def test_hidden_init_options():
         MotionRecognizer(6, 3, hidden_init="ones")
 
 
+def test_protocol_seeds_the_released_random_state_per_pass():
+    """The protocol's feature pass seeds torch's global RNG for "random" (ACTOR's fixseed): same seed,
+    same features; another seed, other features; the caller's global RNG state is left as it was."""
+    from stages.evaluation.action_protocol import MotionSet, _features
+
+    clips = [np.random.default_rng(i).normal(size=(10 + i, J, 3)) for i in range(5)]
+    s = MotionSet(clips, np.zeros(5, np.int64), np.array([c.shape[0] for c in clips]), [None] * 5,
+                  [f"c{i}" for i in range(5)])
+    random = MotionRecognizer(J * 3, 3, hidden_init="random")
+    before = torch.get_rng_state()
+    a, b, c = (_features(random, s, 2, seed)[0] for seed in (3, 3, 4))
+    assert torch.equal(torch.get_rng_state(), before)
+    assert np.array_equal(a, b) and not np.allclose(a, c)
+
+
 def test_trained_on_synthetic_classes_separates_held_out_clips():
     train, y_train = synthetic(60, seed=0)
     test, y_test = synthetic(60, seed=1)

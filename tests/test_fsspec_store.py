@@ -71,6 +71,26 @@ def test_fsspec_store_round_trip(memory_url, atomic_put):
     assert store.clear_tmp() == 1 and store.digests() == [d1]
 
 
+def test_a_missing_or_unknown_backend_is_a_clear_error(tmp_path):
+    from pipeline.dag import Source
+    from pipeline.sources import scan_source
+
+    with pytest.raises(ConfigError, match=r"store.blobs 'nosuchproto://b/x': cannot open it: .*nosuchproto"):
+        open_blob_store("nosuchproto://b/x")
+    with pytest.raises(SourceError, match=r"source 'nosuchproto://b/raw': cannot open it"):
+        scan_source(Source("raw", pattern="*"), "nosuchproto://b/raw", {})
+
+
+def test_a_cached_local_store_survives_its_folders_being_removed(tmp_path):
+    """Workers of a long-lived cluster keep their store object between runs (``worker.open_store``)."""
+    store = BlobStore(tmp_path / "store")
+    store.ensure()
+    digest = store.put(b"first")
+    shutil.rmtree(tmp_path / "store")  # e.g. the user wiped .motionpipe between two runs
+    assert store.put(b"first") == digest  # its prefix folder is in the store's cache, gone on disk
+    assert store.get(digest) == b"first" and store.digests() == [digest] and store.clear_tmp() == 0
+
+
 def test_config_keeps_urls_and_resolves_file_urls(tmp_path):
     (tmp_path / "raw").mkdir()
     (tmp_path / "pipeline.toml").write_text(

@@ -267,3 +267,62 @@ def test_page_text_is_escaped(built):
     page = html.render(data, {"classes": {}, "lengths": {}, "eval": {}, "times": None})
     assert "<script>" not in page and "&lt;script&gt;alert(1)&lt;/script&gt;" in page
     assert "<img src=x" not in page and "a&amp;b" in page
+
+
+def test_fps_that_print_alike_are_merged():
+    from stages.report.html import _fps
+
+    # float32 rounding leaves 20.0 and 20.0000076 in one stage (HumanML3D): one "20" entry, summed
+    assert _fps([[20.0, 56], [20.00000762939453, 10], [20.833333333333332, 2], [29.9999942779541, 1]]) == \
+        "20 (66), 20.833 (2), 30 (1)"
+    assert _fps([[30.0, 11]]) == "30 (11)"
+
+
+def test_small_numbers_are_not_printed_as_zero():
+    from stages.report.html import _num
+
+    assert _num(0.009346001450843577) == "0.00935" and _num(0.0004278) == "0.000428"
+    assert _num(0.0) == "0" and _num(1.25) == "1.25" and _num(0.30000000000000004) == "0.3"
+    assert _num(1981) == "1,981" and _num(12345.67) == "12,345.7"
+
+
+def test_time_plot_shows_what_the_current_outputs_cost_not_the_last_no_op_run(built):
+    from stages.report.plots import timed_stages
+
+    data = json.loads((built["index"].parent / "report.json").read_text())
+    timed = dict(timed_stages(data["stages"]))
+    h12 = next(s for s in data["stages"] if s["stage"] == "humanact12_clip")
+    assert h12["executed"] == 0 and timed["humanact12_clip"] == h12["compute_seconds"] > 0
+    assert timed["ntu_clip"] > 0 and "preview_fake" in timed
+    assert timed_stages([{"stage": "x", "ok": 0, "quarantined": 0, "compute_seconds": 0.0}]) == []
+
+
+def test_a_class_without_generated_clips_prints_a_dash(tmp_path):
+    from stages.report import html, plots
+
+    classes = [{"class_id": 1, "name": "walk", "real_mean": 40.0, "generated_mean": None, "real_count": 2,
+                "generated_count": 0},
+               {"class_id": 2, "name": "jump", "real_mean": None, "generated_mean": 12.5, "real_count": 0,
+                "generated_count": 1}]
+    entry = {"stage": "ev", "unit": "*", "metrics": [], "classes": classes, "stage_plot": None}
+    assert plots.eval_lengths(entry, tmp_path, "e") == "e" and (tmp_path / "e.png").is_file()
+    page = _Tables()
+    page.feed(html._evaluation({"evaluations": [entry]}, {"eval": {0: "plots/e"}}))
+    rows = [dict(zip(page.tables[0][0], r)) for r in page.tables[0][1:]]
+    assert [(r["real mean"], r["generated mean"]) for r in rows] == [("40", "\u2013"), ("\u2013", "12.5")]
+
+
+def test_a_preview_without_a_label_is_captioned_by_its_class_key():
+    import numpy as np
+
+    from stages.report.collect import previews
+
+    class Ws:
+        def read_outputs(self, stage):
+            return {"class-none": {"gif": np.zeros(3, np.uint8), "sheet_png": np.zeros(2, np.uint8),
+                                   "meta": {"clip": "c", "label": None, "class_id": None}}}
+
+    assets: dict = {}
+    [entry] = previews(Ws(), ["p"], {"p": "preview"}, assets)
+    assert entry["items"][0]["label"] == "class-none" and sorted(assets) == ["previews/p/000.gif",
+                                                                             "previews/p/000_sheet.png"]

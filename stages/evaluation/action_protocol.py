@@ -10,7 +10,8 @@ For each repetition ``r`` of ``seeds`` (ACTOR: 20, seeds 0..19; models_dsag_umcv
    (``sample_umcvae`` / ``sample_dsag``); class ``c`` is drawn with seed
    ``SeedSequence([r, c]).generate_state(1)[0]`` (so classes do not share z draws);
 3. features and logits of both sets from the recognizer (``extract_features(seed=r)``: the seed of
-   a ``"seeded"`` hidden state);
+   a ``"seeded"`` hidden state; for ``"random"`` torch's global RNG is seeded with it, as ACTOR's
+   ``fixseed``);
 4. accuracy, FID (real vs generated), diversity (``diversity_pairs`` pairs) and multimodality
    (``multimodality_pairs`` same-class pairs per class) with ``np.random.default_rng(r)`` (a fresh one
    for the generated and for the real set), the same on the real set (``gt``; its FID is against a
@@ -240,7 +241,15 @@ def _features(model: Any, s: MotionSet, batch_size: int, seed: int) -> tuple[np.
     if inputs and inputs[0].shape[1] != size:
         raise EvaluationError(f"the recognizer takes {size} values per frame, the clips give {inputs[0].shape[1]} "
                               "(was it trained on another view?)")
-    return extract_features(model, inputs, batch_size=batch_size, seed=seed)
+    if model.config["hidden_init"] != "random":
+        return extract_features(model, inputs, batch_size=batch_size, seed=seed)
+    import torch
+
+    # "random" draws from torch's global RNG; seed it per pass as ACTOR's fixseed(seed) does per
+    # repetition, so the protocol stays reproducible (the caller's global RNG state is restored)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        return extract_features(model, inputs, batch_size=batch_size, seed=seed)
 
 
 def _set_metrics(feats: np.ndarray, logits: np.ndarray, labels: np.ndarray, num_classes: int, rep: int,
@@ -272,7 +281,7 @@ def _mmds(real: MotionSet, gen: MotionSet, rep: int, params: ProtocolParams) -> 
         for mode in params.mmd_modes:
             res = mmd.class_conditional_mmd(r[rk], real.labels[rk], g[gk], gen.labels[gk], variants[name], mode=mode,
                                             per_class=params.mmd_per_class, frames=params.frames,
-                                            normalise=params.normalise, rng=np.random.default_rng(rep),
+                                            normalise=params.normalise, rng=rep,  # = default_rng(rep), recorded
                                             frame_mode=params.mmd_frame_mode)
             out.setdefault(name, {})[mode] = {**res, "excluded_classes": small}
     return out

@@ -254,7 +254,7 @@ def previews(ws: Any, order: list[str], schemas: dict[str, str], assets: dict[st
             gif, sheet = f"previews/{stage}/{i:03d}.gif", f"previews/{stage}/{i:03d}_sheet.png"
             assets[gif] = bytes(record["gif"].tobytes())
             assets[sheet] = bytes(record["sheet_png"].tobytes())
-            items.append({"unit": unit, "label": str(meta.get("label", unit)), "class_id": meta.get("class_id"),
+            items.append({"unit": unit, "label": str(meta.get("label") or unit), "class_id": meta.get("class_id"),
                           "clip": meta.get("clip"), "source": meta.get("source"), "frames": meta.get("frames"),
                           "fps": meta.get("fps"), "gif": gif, "sheet": sheet})
         out.append({"stage": stage, "items": items})

@@ -32,6 +32,8 @@ def _e(value: Any) -> str:
 
 def _num(value: Any) -> str:
     if isinstance(value, float):
+        if value != 0 and abs(value) < 0.01:  # three decimals would print 0 (a small FID, a fast stage)
+            return f"{value:.3g}"
         text = f"{value:.3f}" if abs(value) < 1000 else f"{value:,.1f}"
         return text.rstrip("0").rstrip(".") if "." in text else text
     if isinstance(value, int):
@@ -67,7 +69,12 @@ def _empty(text: str) -> str:
 
 
 def _fps(pairs: list[list[Any]]) -> str:
-    return ", ".join(f"{v:.5g} ({n})" for v, n in pairs)
+    """``20 (56), 30 (2)``: rates that print alike (20.0 and float32's 20.0000076) are merged."""
+    merged: dict[str, int] = {}
+    for v, n in pairs:
+        text = f"{v:.5g}"
+        merged[text] = merged.get(text, 0) + n
+    return ", ".join(f"{text} ({n})" for text, n in merged.items())
 
 
 def _overview(d: dict[str, Any]) -> str:
@@ -138,7 +145,7 @@ def _stages(d: dict[str, Any], figures: dict[str, Any]) -> str:
                    "cached", "up to date", "cache hits", "failed", "seconds", "compute s", "runs",
                    "executed (all runs)", "cached (all runs)", "seconds (all runs)"], rows, "stages")]
     if figures.get("times"):
-        out.append(_img(figures["times"], "seconds per stage"))
+        out.append(_img(figures["times"], "compute seconds per stage"))
     return "\n".join(out)
 
 
@@ -188,13 +195,18 @@ def _evaluation(d: dict[str, Any], figures: dict[str, Any]) -> str:
                                for m in ev["metrics"]], "metrics"))
         if ev["classes"]:
             out.append(_table(["class id", "class", "real mean", "generated mean", "real clips", "generated clips"],
-                              [[c["class_id"], c["name"], float(c["real_mean"]), float(c["generated_mean"]),
+                              [[c["class_id"], c["name"], _mean(c["real_mean"]), _mean(c["generated_mean"]),
                                 c["real_count"], c["generated_count"]] for c in ev["classes"]], "eval-lengths"))
             out.append(_img(figures["eval"][i], f"real vs generated length of {ev['stage']}"))
         if ev["stage_plot"]:
             out.append(f'<p>The stage\'s own plot:<br><img class="plot" src="{_e(ev["stage_plot"])}" '
                        f'alt="length plot of {_e(ev["stage"])}"></p>')
     return "\n".join(out)
+
+
+def _mean(value: Any) -> Any:
+    """A class's mean length; ``None`` (no clip of that set in the class) prints as a dash."""
+    return "–" if value is None else float(value)
 
 
 def _ci(value: Any) -> str:

@@ -106,8 +106,11 @@ def eval_lengths(entry: dict[str, Any], folder: Path, name: str) -> str:
     with matplotlib.rc_context(RC):
         fig = _figure(max(4.0, 0.35 * len(classes) + 1.5), 3.4, bottom=1.2)
         ax = fig.add_subplot()
-        ax.bar(x - 0.2, [float(c["real_mean"]) for c in classes], 0.4, label="real", color=BAR)
-        ax.bar(x + 0.2, [float(c["generated_mean"]) for c in classes], 0.4, label="generated", color=GEN)
+        nan = float("nan")  # a class without real (or generated) clips: no bar
+        ax.bar(x - 0.2, [nan if c["real_mean"] is None else float(c["real_mean"]) for c in classes], 0.4,
+               label="real", color=BAR)
+        ax.bar(x + 0.2, [nan if c["generated_mean"] is None else float(c["generated_mean"]) for c in classes], 0.4,
+               label="generated", color=GEN)
         ax.set_xticks(x, [str(c["name"]) for c in classes], rotation=60, ha="right")
         ax.set_ylabel("mean length (frames)")
         ax.set_title(f"{entry['stage']} [{entry['unit']}]: real vs generated mean length per class")
@@ -115,20 +118,26 @@ def eval_lengths(entry: dict[str, Any], folder: Path, name: str) -> str:
         return _save(fig, folder, name)
 
 
+def timed_stages(stages: list[dict[str, Any]]) -> list[tuple[str, float]]:
+    """(stage, compute seconds of its current outputs) for every stage with current units: what
+    the workspace's results cost, whatever the last run did (a no-op run takes ~0 s a stage)."""
+    return [(s["stage"], float(s["compute_seconds"])) for s in stages if s["ok"] + s["quarantined"] > 0]
+
+
 def stage_times(stages: list[dict[str, Any]], folder: Path, name: str) -> str | None:
-    """Horizontal bars: seconds per stage in the last run that planned it."""
+    """Horizontal bars: compute seconds per stage (``timed_stages``)."""
     import matplotlib
 
-    timed = [s for s in stages if s["last_run"] is not None]
+    timed = timed_stages(stages)
     if not timed:
         return None
     with matplotlib.rc_context(RC):
-        fig = _figure(6.0, 0.8 + 0.16 * len(timed), left=_label_margin([s["stage"] for s in timed]))
+        fig = _figure(6.0, 0.8 + 0.16 * len(timed), left=_label_margin([s for s, _ in timed]))
         ax = fig.add_subplot()
-        ax.barh(range(len(timed)), [s["seconds"] for s in timed], color=BAR)
-        ax.set_yticks(range(len(timed)), [s["stage"] for s in timed])
+        ax.barh(range(len(timed)), [v for _, v in timed], color=BAR)
+        ax.set_yticks(range(len(timed)), [s for s, _ in timed])
         ax.set_ylim(len(timed) - 0.5, -0.5)
-        ax.set_xlabel("seconds (last run)")
+        ax.set_xlabel("compute seconds of the current outputs")
         ax.set_title("time per stage")
         return _save(fig, folder, name)
 
