@@ -31,7 +31,10 @@ def declare(module: str, func: Callable[..., Any], name: str, **kwargs: Any):
 
 def code_modules(func: Callable[..., Any]) -> tuple[str, ...]:
     """The project modules ``func`` runs code from: its own, and those of the functions (also
-    inside dataclass instances, one level deep) its closure captures; sorted."""
+    inside dataclass instances, one level deep) its closure captures that live under the same code
+    root (not installed libraries); sorted."""
+    from pipeline.codedigest import code_root
+
     found = {func.__module__}
     for cell in func.__closure__ or ():
         try:
@@ -41,19 +44,13 @@ def code_modules(func: Callable[..., Any]) -> tuple[str, ...]:
         members = [getattr(value, f.name) for f in dataclasses.fields(value)] \
             if dataclasses.is_dataclass(value) and not isinstance(value, type) else [value]
         found.update(m.__module__ for m in members if callable(m) and isinstance(getattr(m, "__module__", None), str))
-    own = func.__module__.split(".")[0]
-    project = {own, *(m.split(".")[0] for m in found if _in_project(m, own))}
-    return tuple(sorted(m for m in found if m.split(".")[0] in project and getattr(sys.modules.get(m), "__file__", None)))
 
+    def root(name: str):
+        file = getattr(sys.modules.get(name), "__file__", None)
+        return code_root(name, file) if file else None
 
-def _in_project(module: str, own: str) -> bool:
-    """Whether ``module`` sits beside ``own``'s package (same folder), not in an installed library."""
-    from pathlib import Path
-
-    here, there = sys.modules.get(own), sys.modules.get(module.split(".")[0])
-    if here is None or there is None or not getattr(here, "__file__", None) or not getattr(there, "__file__", None):
-        return False
-    return Path(there.__file__).resolve().parent.parent == Path(here.__file__).resolve().parent.parent
+    own = root(func.__module__)
+    return tuple(sorted(m for m in found if root(m) == own))
 
 
 def bind(namespace: dict[str, Any], stages: list) -> list:

@@ -46,4 +46,5 @@ def test_code_modules_follow_captured_callables_but_not_installed_libraries():
     def run():
         return holder.build, json.dumps
 
-    assert code_modules(run) == tuple(sorted({run.__module__, "stages.shards.format"}))  # not json
+    run.__module__ = "stages.shards.views"  # as if defined in the project (this test file has its own root)
+    assert code_modules(run) == ("stages.shards.format", "stages.shards.views")  # not json
