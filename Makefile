@@ -48,6 +48,7 @@ bench: $(STAMP)
 	$(PY) bench/bench_shards.py
 	$(PY) bench/bench_t2mgpt_vq_step.py --quick
 	$(PY) bench/bench_dask.py --repeat 1
+	$(PY) bench/bench_preview.py
 
 clean:
 	rm -rf $(VENV) build .pytest_cache
