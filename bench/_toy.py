@@ -172,3 +172,15 @@ def fmt_s(seconds: float) -> str:
 
 def median(values: list[float]) -> float:
     return statistics.median(values)
+
+
+def best_time(fn, repeat: int, warmup: bool = False) -> float:
+    """The shortest of ``repeat`` timed calls of ``fn`` (after one untimed call if ``warmup``)."""
+    if warmup:
+        fn()
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best

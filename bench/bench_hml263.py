@@ -26,7 +26,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
 import argparse  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -34,6 +33,7 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))  # the repo root: `import stages`
 
+from _toy import best_time  # noqa: E402  (bench/ is on sys.path: the script's folder)
 from stages.features.hml263 import (hml263_features, hml263_features_batch,  # noqa: E402
                                     recover_from_ric)
 
@@ -58,16 +58,6 @@ def generated_clips(count: int, frames: int, seed: int = 0) -> list[np.ndarray]:
     return clips
 
 
-def best_time(fn, repeat: int) -> float:
-    fn()  # warm-up (imports, allocator)
-    best = float("inf")
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clips", type=int, default=64)
@@ -82,12 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"hml263 benchmark: {args.clips} clips x {args.frames} frames, one thread, best of {repeat}"
           f" ({platform.processor() or platform.machine()}, numpy {np.__version__})")
     for mode in ("compat", "fixed"):
-        single = best_time(lambda: [hml263_features(c, mode=mode) for c in clips], repeat)
-        batch = best_time(lambda: hml263_features_batch(clips, mode=mode), repeat)
+        single = best_time(lambda: [hml263_features(c, mode=mode) for c in clips], repeat, warmup=True)
+        batch = best_time(lambda: hml263_features_batch(clips, mode=mode), repeat, warmup=True)
         print(f"  {mode:6s}  single clips {frames / single:>10,.0f} frames/s   "
               f"batch of {args.clips} {frames / batch:>10,.0f} frames/s")
     features = np.stack(hml263_features_batch(clips))
-    recover = best_time(lambda: recover_from_ric(features), repeat)
+    recover = best_time(lambda: recover_from_ric(features), repeat, warmup=True)
     print(f"  recover_from_ric on ({args.clips}, {args.frames - 1}, 263): "
           f"{features.shape[0] * features.shape[1] / recover:,.0f} frames/s")
     return 0

@@ -23,7 +23,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
 
 import argparse  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -31,6 +30,7 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))  # the repo root: `import stages`
 
+from _toy import best_time  # noqa: E402  (bench/ is on sys.path: the script's folder)
 from stages.readers import ntu  # noqa: E402
 from stages.synth.ntu_writer import skeleton_bytes, synth_clip  # noqa: E402
 
@@ -66,15 +66,6 @@ def naive_parse(data: bytes) -> list[list[tuple[list, list]]]:
             bodies.append((header, joints))
         frames.append(bodies)
     return frames
-
-
-def best_time(fn, repeat: int) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def rate(nbytes: int, seconds: float) -> float:

@@ -17,9 +17,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
-import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _toy import best_time  # noqa: E402  (bench/ is on sys.path: the script's folder)
 
 
 def _clip(frames: int, actors: int, joints: int, seed: int) -> np.ndarray:
@@ -33,15 +33,6 @@ def _clip(frames: int, actors: int, joints: int, seed: int) -> np.ndarray:
         walk = np.concatenate([np.zeros_like(t), np.zeros_like(t), 0.8 * t], -1) + np.array([1.0 * a, 0, 0])
         out.append(base[None] + sway + walk)
     return np.stack(out).astype(np.float32)
-
-
-def _best(fn, repeat: int) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def main() -> None:
@@ -60,10 +51,10 @@ def main() -> None:
     print(f"preview rendering, {frames}-frame clips, best of {repeat}, one thread")
     for name, view in (("1 actor, 22 joints", one), ("2 actors, 25 joints", two)):
         for w, h, depth in ((320, 240, False), (320, 240, True), (640, 480, False)):
-            s = _best(lambda: render_view(view, w, h, with_depth=depth), repeat)
+            s = best_time(lambda: render_view(view, w, h, with_depth=depth), repeat)
             print(f"  {name:20s} {w}x{h}{' +depth' if depth else '       '}  {frames / s:8.0f} frames/s")
     frames60 = render_view(one, 320, 240, indices=np.linspace(0, frames - 1, 60).astype(int)).frames
-    s = _best(lambda: encode_gif(frames60, 15.0), repeat)
+    s = best_time(lambda: encode_gif(frames60, 15.0), repeat)
     print(f"  GIF encoding, 60 frames 320x240: {s:.3f} s")
 
 
