@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 DEMO   := build/demo
 
-.PHONY: test demo bench clean
+.PHONY: test demo bench lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -49,6 +49,20 @@ bench: $(STAMP)
 	$(PY) bench/bench_t2mgpt_vq_step.py --quick
 	$(PY) bench/bench_dask.py --repeat 1
 	$(PY) bench/bench_preview.py
+
+# `make lock` (docs/environment.md): a fresh venv from the package registry alone (pyproject's
+# dependencies with the test and dask extras, torch exactly 2.13.0), frozen to plain name==version
+# pins. Never freeze an environment that holds hand-installed wheels: pip writes those as file URLs.
+LOCKENV := build/lockenv
+lock:
+	rm -rf $(LOCKENV)
+	$(PYTHON) -m venv $(LOCKENV)
+	$(LOCKENV)/bin/python -m pip install --quiet --disable-pip-version-check --no-cache-dir \
+	  torch==2.13.0 setuptools==84.2.1 -e '.[test,dask]'
+	$(LOCKENV)/bin/python -m pip freeze --all --exclude-editable | grep -v '^pip==' > $(LOCKENV)/requirements.lock
+	MOTIONPIPE_LOCK_FILE=$(LOCKENV)/requirements.lock $(LOCKENV)/bin/python -m pytest -q -p no:cacheprovider tests/test_lock.py
+	mv $(LOCKENV)/requirements.lock requirements.lock
+	rm -rf $(LOCKENV)
 
 clean:
 	rm -rf $(VENV) build .pytest_cache
