@@ -6,7 +6,7 @@ refinement -> features -> shards -> training -> evaluation -> previews in one go
 The member DAGs are found by importing every module of the ``dags`` package when this module is
 imported, so stages and DAGs added later are included by themselves. A stage or source name that
 two DAGs define differently is an error naming both. Every source is optional here: a workspace
-runs what it configures (the member DAGs check their own required sources).
+runs what it configures, and the stages of the sources it leaves out have nothing to do.
 """
 
 from __future__ import annotations
@@ -46,9 +46,10 @@ def union(members: list[Dag], name: str = NAME) -> Dag:
             seen = sources.get(src.name)
             if seen is None:
                 sources[src.name] = (dataclasses.replace(src, optional=True), member.name)
-            elif (seen[0].pattern, seen[0].clip_id) != (src.pattern, src.clip_id):
+            elif (seen[0].pattern, seen[0].clip_id, seen[0].supplementary) != (src.pattern, src.clip_id,
+                                                                              src.supplementary):
                 raise DagError(f"dag {name!r}: source {src.name!r} differs between dags {seen[1]!r} and "
-                               f"{member.name!r} (pattern or clip id)")
+                               f"{member.name!r} (pattern, clip id or supplementary)")
         for st in member.stages:
             seen_stage = stages.get(st.name)
             if seen_stage is None:

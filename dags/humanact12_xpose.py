@@ -29,9 +29,9 @@ bind(globals(), _shards)
 
 dag = Dag(
     "humanact12_xpose",
-    sources=[Source("humanact12", pattern="*.npy"),
-             Source("expose_humanact12", pattern="*_params.npz", clip_id=xs.detection_id),
-             Source("body_models", pattern="*", optional=True)],
+    sources=[Source("humanact12", pattern="*.npy", optional=True),
+             Source("expose_humanact12", pattern="*_params.npz", clip_id=xs.detection_id, optional=True),
+             Source("body_models", pattern="*", optional=True, supplementary=True)],
     stages=[s.humanact12_clip, xpose_body_model, *_expose, ha12_xpose_sequence, *_tail, *_shards],
     description="HumanAct12-Xpose: ExPose + HumanAct12 root -> smoothed, finger-refined 52-joint data",
 )

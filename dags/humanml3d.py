@@ -23,12 +23,12 @@ bind(globals(), _shards)
 dag = Dag(
     "humanml3d",
     sources=[
-        Source("amass", pattern="*.npz"),
+        Source("amass", pattern="*.npz", optional=True),
         Source("humanact12", pattern="*.npy", optional=True),
-        Source("body_models", pattern="*", optional=True),
-        Source("hml_index", pattern="index.csv", clip_id=s.release_id),
-        Source("hml_texts", pattern="texts/*.txt", clip_id=text_id, optional=True),
-        Source("hml_splits_files", pattern="{train,val,test,train_val,all}.txt", optional=True),
+        Source("body_models", pattern="*", optional=True, supplementary=True),
+        Source("hml_index", pattern="index.csv", clip_id=s.release_id, optional=True),
+        Source("hml_texts", pattern="texts/*.txt", clip_id=text_id, optional=True, supplementary=True),
+        Source("hml_splits_files", pattern="{train,val,test,train_val,all}.txt", optional=True, supplementary=True),
     ],
     stages=[s.humanact12_clip, ab.amass_body_models, ab.amass_clips,
             hml.hml_index_rows, hml.hml_row, hml.hml_rows_by_source, hml.hml_splits, hml.hml_pose_data,

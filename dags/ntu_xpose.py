@@ -44,10 +44,10 @@ bind(globals(), _shards)
 
 dag = Dag(
     "ntu_xpose",
-    sources=[Source("ntu", pattern="*.skeleton"),
+    sources=[Source("ntu", pattern="*.skeleton", optional=True),
              Source("expose", pattern="*_params.npz", clip_id=xs.detection_id, optional=True),
              Source("expose_h5", pattern="*.h5", optional=True),
-             Source("body_models", pattern="*", optional=True)],
+             Source("body_models", pattern="*", optional=True, supplementary=True)],
     stages=[s.ntu_clip, xpose_body_model, *_expose, ntu_xpose_sequence, *_tail, *_shards],
     description="NTU-Xpose: ExPose + Kinect -> smoothed, finger-refined 52-joint DSAG/ACTOR data",
 )

@@ -1,7 +1,8 @@
 """Raw sources -> canonical clip records: NTU RGB+D, HumanAct12 (raw and ACTOR), UESTC (ACTOR),
 AMASS + BABEL, Human3.6M (exp maps, D3_Positions, VideoPose3D) and HumanML3D's joint set
-(index.csv, texts, splits over AMASS + HumanAct12). Every source but NTU, HumanAct12 and UESTC is
-optional: leave its ``[sources.<name>]`` out and its stages have no clips."""
+(index.csv, texts, splits over AMASS + HumanAct12). Every source is optional: leave its
+``[sources.<name>]`` out and its stages have nothing to do (body models, HumanML3D's texts and split
+lists and BABEL's label index are supplementary: left out, the stages that read them run without)."""
 
 from pathlib import Path
 
@@ -34,23 +35,23 @@ bind(globals(), _previews)
 dag = Dag(
     "sources",
     sources=[
-        Source("ntu", pattern="*.skeleton"),
-        Source("humanact12", pattern="*.npy"),
-        Source("humanact12_actor", pattern="humanact12poses.pkl", clip_id=s.release_id),
-        Source("uestc", pattern="vibe_cache_refined.pkl", clip_id=s.release_id),
-        Source("uestc_names", pattern="info/names.txt", clip_id=s.release_id),
-        Source("uestc_frames", pattern="info/num_frames_min.txt", clip_id=s.release_id),
-        Source("uestc_classes", pattern="info/action_classes.txt", clip_id=s.release_id),
-        Source("body_models", pattern="*", optional=True),
+        Source("ntu", pattern="*.skeleton", optional=True),
+        Source("humanact12", pattern="*.npy", optional=True),
+        Source("humanact12_actor", pattern="humanact12poses.pkl", clip_id=s.release_id, optional=True),
+        Source("uestc", pattern="vibe_cache_refined.pkl", clip_id=s.release_id, optional=True),
+        Source("uestc_names", pattern="info/names.txt", clip_id=s.release_id, optional=True),
+        Source("uestc_frames", pattern="info/num_frames_min.txt", clip_id=s.release_id, optional=True),
+        Source("uestc_classes", pattern="info/action_classes.txt", clip_id=s.release_id, optional=True),
+        Source("body_models", pattern="*", optional=True, supplementary=True),
         Source("amass", pattern="*.npz", optional=True),
         Source("babel", pattern="{train,val,test,extra_train,extra_val}.json", optional=True),
-        Source("babel_labels", pattern="action_label_2_idx.json", clip_id=s.release_id, optional=True),
+        Source("babel_labels", pattern="action_label_2_idx.json", clip_id=s.release_id, optional=True, supplementary=True),
         Source("h36m_expmap", pattern="S*/*_*.txt", clip_id=s.h36m_expmap_clip_id, optional=True),
         Source("h36m_d3", pattern="S*/MyPoseFeatures/D3_Positions/{*.cdf,*.cdf.mat}", clip_id=s.h36m_d3_clip_id, optional=True),
         Source("h36m_videopose3d", pattern="data_3d_h36m.npz", clip_id=s.release_id, optional=True),
         Source("hml_index", pattern="index.csv", clip_id=s.release_id, optional=True),
-        Source("hml_texts", pattern="texts/*.txt", clip_id=text_id, optional=True),
-        Source("hml_splits_files", pattern="{train,val,test,train_val,all}.txt", optional=True),
+        Source("hml_texts", pattern="texts/*.txt", clip_id=text_id, optional=True, supplementary=True),
+        Source("hml_splits_files", pattern="{train,val,test,train_val,all}.txt", optional=True, supplementary=True),
     ],
     stages=[s.ntu_clip, s.humanact12_clip, s.body_model, s.humanact12_actor_clips, s.uestc_clips,
             humanact12_mapped,

@@ -74,10 +74,21 @@ def cmd_run(args: argparse.Namespace) -> int:
                   "or pass --retry-quarantined")
         if summary.aborted:
             print("  stopped at the first failure (--fail-fast)")
+        for note, stages in _grouped_notes({s.stage: s.note for s in summary.stages if s.note}):
+            print(f"  {note}: {', '.join(stages)}")
     return 0 if summary.ok else 1
 
 
+def _grouped_notes(notes: dict[str, str]) -> list[tuple[str, list[str]]]:
+    """(note, stages) for stages with the same note (e.g. nothing to do for the same reason)."""
+    groups: dict[str, list[str]] = {}
+    for stage, note in notes.items():
+        groups.setdefault(note, []).append(stage)
+    return sorted(groups.items())
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
+    from .planner import not_configured
     from .workspace import plan_all
 
     ws = _workspace(args)
@@ -85,12 +96,17 @@ def cmd_plan(args: argparse.Namespace) -> int:
     plans = plan_all(ws, dag, args.stage or None, args.clips, args.retry_quarantined, args.dag)
     rows = [{"stage": p.stage.name, "clip": u.unit, "state": u.state, "reason": u.reason}
             for p in plans for u in p.units if u.state != "fresh"]
-    rows += [{"stage": p.stage.name, "clip": unit, "state": "removed", "reason": "no longer produced upstream"}
-             for p in plans for unit in p.removed]
+    rows += [{"stage": p.stage.name, "clip": unit, "state": "removed", "reason": "no longer produced upstream"
+              if not p.idle else not_configured(p.idle)} for p in plans for unit in p.removed]
+    rows += [{"stage": p.stage.name, "clip": "", "state": "idle", "reason": not_configured(p.idle)}
+             for p in plans if p.idle]
     if args.json:
         _print_json(rows)
         return 0
     for p in plans:
+        if p.idle:
+            print(f"{p.stage.name}: {not_configured(p.idle)}" + (f", {len(p.removed)} removed" if p.removed else ""))
+            continue
         counts: dict[str, int] = {"fresh": len(p.fresh_units)} if p.fresh_units else {}
         for u in p.units:
             counts[u.state] = counts.get(u.state, 0) + 1
@@ -117,7 +133,11 @@ def cmd_status(args: argparse.Namespace) -> int:
         return 0
     print(f"store: {info['store']}")
     for st in info["stages"]:
-        print(f"  {st['stage']:<24} {st['ok']:>7} ok  {st['quarantined']:>5} quarantined  {st['outputs']:>7} outputs")
+        if st.get("note") and not (st["ok"] or st["quarantined"] or st["outputs"]):
+            print(f"  {st['stage']:<24} {st['note']}")
+            continue
+        print(f"  {st['stage']:<24} {st['ok']:>7} ok  {st['quarantined']:>5} quarantined  {st['outputs']:>7} outputs"
+              + (f"  ({st['note']})" if st.get("note") else ""))
     if info["last_run"]:
         r = info["last_run"]
         print(f"last run {r['run_id']} ({r['status']}): {r['executed']} executed, {r['cached']} cached, "

@@ -31,14 +31,21 @@ class Source:
     """Raw files under ``[sources.<name>] path``: one clip per file matching ``pattern``.
 
     ``pattern`` is an fnmatch pattern on the path relative to the source root ("*" crosses
-    folders; ``{a,b}`` alternatives, e.g. ``"{train,val}.json"``). ``clip_id`` maps that relative path to the clip id. An ``optional`` source may be
-    left out of ``pipeline.toml``: it then has no clips (e.g. body-model files a user may bring).
+    folders; ``{a,b}`` alternatives, e.g. ``"{train,val}.json"``). ``clip_id`` maps that relative
+    path to the clip id.
+
+    An ``optional`` source may be left out of ``pipeline.toml``. Its stages then have nothing to
+    do: they do not run, and neither do the stages that need their outputs; ``run``, ``plan`` and
+    ``status`` say "nothing to do (source <name> not configured)". A ``supplementary`` source
+    (files that refine others, e.g. body models a user may bring, split lists, a label index) is
+    different: left out, it is an empty set of files that its stages still run on.
     """
 
     name: str
     pattern: str = "*"
     clip_id: Callable[[str], str] = default_clip_id
     optional: bool = False
+    supplementary: bool = False
 
 
 class Dag:
@@ -116,6 +123,16 @@ def _module_and_attr(spec: str) -> tuple[str, str]:
 def known_stage_names(spec: str) -> set[str]:
     """Stage names of every DAG in the module of ``spec`` and in the ``dags`` package: a
     ``[params.<stage>]`` table naming none of them is a typo."""
+    return {name for dag in known_dags(spec) for name in dag.stage_map}
+
+
+def known_source_names(spec: str) -> set[str]:
+    """Source names of the same DAGs: a ``[sources.<name>]`` table naming none of them is a typo."""
+    return {name for dag in known_dags(spec) for name in dag.sources}
+
+
+def known_dags(spec: str) -> list[Dag]:
+    """Every DAG in the module of ``spec`` and in the modules of the ``dags`` package."""
     import pkgutil
 
     modules = {_module_and_attr(spec)[0]}
@@ -124,16 +141,14 @@ def known_stage_names(spec: str) -> set[str]:
         modules.update(f"dags.{m.name}" for m in pkgutil.iter_modules(package.__path__))
     except ModuleNotFoundError:
         pass
-    names: set[str] = set()
+    found: list[Dag] = []
     for module_name in sorted(modules):
         try:
             module = importlib.import_module(module_name)
         except ImportError:
             continue
-        for value in vars(module).values():
-            if isinstance(value, Dag):
-                names.update(value.stage_map)
-    return names
+        found.extend(value for value in vars(module).values() if isinstance(value, Dag))
+    return found
 
 
 def load_dag(spec: str) -> Dag:

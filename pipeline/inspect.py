@@ -25,6 +25,8 @@ def status(ws: Workspace) -> dict[str, Any]:
             entry[st] = n
         for stage, n in db.execute("SELECT stage, COUNT(*) FROM outputs GROUP BY stage"):
             stages.setdefault(stage, {"stage": stage, "ok": 0, "quarantined": 0, "outputs": 0})["outputs"] = n
+        for stage, note in m.stage_notes().items():  # e.g. nothing to do (source x not configured)
+            stages.setdefault(stage, {"stage": stage, "ok": 0, "quarantined": 0, "outputs": 0})["note"] = note
         cur = db.execute("SELECT * FROM runs ORDER BY run_id DESC LIMIT 1")
         row = cur.fetchone()
         last = dict(zip([c[0] for c in cur.description], row)) if row else None

@@ -17,6 +17,7 @@ Tables
   documents(digest, kind, body)                             -- code maps, params, env JSON
   source_files(source, rel, size, mtime_ns, inode, digest)  -- content-hash memo
   stage_state(stage, static, inputs, clips, digests, parents, cas) -- no-op shortcut of clip stages
+  stage_notes(stage, note, run_id)                          -- e.g. "nothing to do (source x not configured)"
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ CREATE TABLE IF NOT EXISTS source_files(
   source TEXT NOT NULL, rel TEXT NOT NULL, size INTEGER NOT NULL, mtime_ns INTEGER NOT NULL,
   inode INTEGER NOT NULL, digest TEXT NOT NULL, PRIMARY KEY(source, rel));
 CREATE INDEX IF NOT EXISTS source_files_digest ON source_files(digest);
+CREATE TABLE IF NOT EXISTS stage_notes(stage TEXT PRIMARY KEY, note TEXT NOT NULL, run_id INTEGER NOT NULL);
 CREATE TABLE IF NOT EXISTS stage_state(
   stage TEXT PRIMARY KEY, static TEXT NOT NULL, inputs TEXT NOT NULL, clips TEXT NOT NULL,
   digests TEXT NOT NULL, parents TEXT NOT NULL, cas TEXT NOT NULL);
@@ -160,10 +162,23 @@ class Manifest:
                             (utc_now(), status, executed, cached, failed, run_id))
 
     def record_stage(self, run_id: int, stage: str, executed: int, cached: int, fresh: int, failed: int,
-                     seconds: float) -> None:
+                     seconds: float, note: str = "") -> None:
+        """One stage's counts in a run; ``note`` (e.g. why it had nothing to do) stays the stage's
+        note until a later run of the stage records another, or none."""
         with self:
             self.db.execute("INSERT OR REPLACE INTO run_stages VALUES(?,?,?,?,?,?,?)",
                             (run_id, stage, executed, cached, fresh, failed, seconds))
+            if note:
+                self.db.execute("INSERT OR REPLACE INTO stage_notes VALUES(?,?,?)", (stage, note, run_id))
+            else:
+                self.db.execute("DELETE FROM stage_notes WHERE stage=?", (stage,))
+
+    def stage_notes(self) -> dict[str, str]:
+        """stage -> its note from the last run that ran it (stages without one are absent)."""
+        try:
+            return dict(self.db.execute("SELECT stage, note FROM stage_notes ORDER BY stage"))
+        except sqlite3.OperationalError:  # a read-only manifest written before notes existed
+            return {}
 
     # -- reads used by the planner -----------------------------------------------------
     def _pairs(self, table: str, a: str, b: str, where: str, args: tuple[Any, ...]) -> dict[str, str]:

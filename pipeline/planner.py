@@ -16,7 +16,7 @@ import hashlib
 import inspect
 import os
 from dataclasses import dataclass, field
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterable, Iterator, Mapping
 
 from .cas import BlobStore
 from .codedigest import changed_files
@@ -41,7 +41,13 @@ class Availability:
     roots: dict[str, str] = field(default_factory=dict)  # clip -> the source clip it descends from
     incomplete: bool = False  # children of a stale expand unit are unknown until it runs
     is_source: bool = False
+    absent: frozenset[str] = frozenset()  # unconfigured sources that leave this with nothing to do
+    supplementary: bool = False  # an unconfigured supplementary source: an empty set readers run on
+    empty_reason: str = ""  # why it has no clips, when it has none (for the error of a global reader)
     _source_digests: dict[str, str] | None = None
+
+    def clip_count(self) -> int:
+        return len(self.files) if self.is_source else len(self.digests)
 
     def root(self, clip: str) -> str:
         return self.roots.get(clip, clip)
@@ -89,6 +95,43 @@ def derived_roots(stage: Stage, upstream: dict[str, Availability], children: dic
     return roots
 
 
+def not_configured(sources: Iterable[str]) -> str:
+    """``nothing to do (source a not configured)`` / ``(sources a, b not configured)``."""
+    names = sorted(sources)
+    return f"nothing to do (source{'s' if len(names) > 1 else ''} {', '.join(names)} not configured)"
+
+
+def idle_sources(stage: Stage, avail: dict[str, Availability]) -> frozenset[str]:
+    """The unconfigured sources that leave ``stage`` with nothing to do (empty: it has work).
+
+    A stage is idle when an input it requires (a port not declared ``optional``, broadcast ones
+    included) comes from an unconfigured source or an idle stage, or when every port that defines
+    its units (the union ports of a clip stage) does."""
+    union = stage.union_ports()
+    absent: set[str] = set()
+    for port, inp in stage.inputs.items():
+        if not inp.optional and avail[inp.ref].absent:
+            absent |= avail[inp.ref].absent
+    if union and all(avail[stage.inputs[p].ref].absent for p in union):
+        for p in union:
+            absent |= avail[stage.inputs[p].ref].absent
+    return frozenset(absent)
+
+
+def empty_reason(stage: Stage, units: int, lost: dict[str, str], upstream: dict[str, Availability]) -> str:
+    """Why a stage that ran (or was planned) offers no clips: its units failed or were blocked
+    (``lost``: unit -> why), they produced nothing (a filter), or it had no units because its own
+    input was empty."""
+    if lost:
+        unit, why = min(lost.items())
+        return f"every clip of stage {stage.name} is quarantined or blocked ({len(lost)}; {unit}: {why})"
+    if units:
+        return f"stage {stage.name} produced no clips from its {units} unit{'s' if units > 1 else ''}"
+    ports = stage.union_ports() or [p for p, i in stage.inputs.items() if not i.broadcast][:1]
+    reasons = [upstream[stage.inputs[p].ref].empty_reason for p in ports]
+    return "; ".join(r for r in reasons if r) or f"stage {stage.name} has no input clips"
+
+
 def primary_availability(stage: Stage, avail: dict[str, Availability]) -> Availability:
     """What defines a clip stage's units: its primary port's upstream, or for a stage whose
     ports are all optional (``Stage.union_ports``) the union of its ports' clips."""
@@ -111,6 +154,7 @@ class UnitPlan:
     unit: str
     state: str  # fresh | cached | stale | quarantined | blocked | missing
     reason: str = ""
+    error_type: str = "MissingInput"  # what a 'missing' unit is recorded as (or EmptyInput)
     key: str = ""
     inputs: dict[str, Ref] = field(default_factory=dict)
     lineage: list[tuple[str, str, str, str | None]] = field(default_factory=list)  # (port, clip, ref, digest)
@@ -128,6 +172,7 @@ class StagePlan:
     units: list[UnitPlan]
     removed: list[str]
     skipped: str = ""
+    idle: frozenset[str] = frozenset()  # unconfigured sources that leave the stage nothing to do
     fresh_units: list[str] = field(default_factory=list)
     fresh_outputs: dict[str, str] = field(default_factory=dict)  # output clip -> digest
     fresh_parents: dict[str, str] = field(default_factory=dict)  # expand stages: child clip -> unit
@@ -320,8 +365,14 @@ class Planner:
                 up = avail[inp.ref]
                 if not up.is_source and GLOBAL_UNIT in up.digests:  # a global upstream: its one output
                     have = [GLOBAL_UNIT]
+                elif not up.is_source and GLOBAL_UNIT in up.unavailable:  # ... that failed or is blocked
+                    plan.state, plan.reason = "blocked", f"input {port!r} from {inp.ref}: {up.unavailable[GLOBAL_UNIT]}"
+                    break
                 else:
                     have = [c for c in members if c in (up.files if up.is_source else up.digests)]
+                    if not have and stage.granularity == "global" and not up.supplementary and not up.incomplete:
+                        plan.state, plan.error_type = "missing", "EmptyInput"
+                        plan.reason = f"input {port!r} from {inp.ref} is empty: {up.empty_reason or 'no clips'}"
                 refs = [(c, up.ref(c)) for c in have]
                 plan.inputs[port] = ("clips", refs)
                 plan.lineage.extend((port, c, inp.ref, r[-1]) for c, r in refs)
@@ -390,6 +441,11 @@ class Planner:
 
     def plan_stage(self, stage: Stage, static: StaticKey, params: Any, avail: dict[str, Availability]) -> StagePlan:
         plan = StagePlan(stage, static, [], [])
+        plan.idle = idle_sources(stage, avail)
+        if plan.idle:  # nothing to do: what an earlier run built from those sources is dropped
+            held = set(self.manifest.head_keys(stage.name)) | set(self.manifest.quarantined(stage.name))
+            plan.removed = sorted(u for u in held if self._selected(u))
+            return plan
         if stage.granularity != "clip" and self.clip_glob is not None:
             plan.skipped = f"{stage.granularity} stage skipped with --clips"
             return plan

@@ -14,8 +14,15 @@ class Reporter:
     def stage_start(self, stage: str, total: int, skipped: int) -> None: ...
     def advance(self, stage: str, n: int) -> None: ...
     def stage_end(self, stage: str, summary: dict[str, Any]) -> None: ...
+    def stage_idle(self, stage: str, note: str) -> None:
+        """A stage that had nothing to do, with why (instead of stage_start/stage_end)."""
     def message(self, text: str) -> None: ...
     def close(self) -> None: ...
+
+
+def counts_text(summary: dict[str, Any]) -> str:
+    """``3 executed, 2 up to date``: the non-zero counts of a stage summary."""
+    return ", ".join(f"{v} {k}" for k, v in summary.items() if v and k != "seconds")
 
 
 class LineReporter(Reporter):
@@ -46,8 +53,10 @@ class LineReporter(Reporter):
             self._print(f"[{stage}] {int(st[1])}/{int(st[0])} clips, {rate:.1f} clips/s, ETA {eta:.0f}s")
 
     def stage_end(self, stage: str, summary: dict[str, Any]) -> None:
-        parts = ", ".join(f"{v} {k}" for k, v in summary.items() if v and k != "seconds")
-        self._print(f"[{stage}] done: {parts or 'nothing to do'} ({summary.get('seconds', 0):.2f}s)")
+        self._print(f"[{stage}] done: {counts_text(summary) or 'nothing to do'} ({summary.get('seconds', 0):.2f}s)")
+
+    def stage_idle(self, stage: str, note: str) -> None:
+        self._print(f"[{stage}] {note}")
 
     def message(self, text: str) -> None:
         self._print(text)
@@ -71,6 +80,9 @@ class JsonReporter(Reporter):
 
     def stage_end(self, stage: str, summary: dict[str, Any]) -> None:
         self._emit(event="stage_end", stage=stage, **summary)
+
+    def stage_idle(self, stage: str, note: str) -> None:
+        self._emit(event="stage_idle", stage=stage, note=note)
 
     def message(self, text: str) -> None:
         self._emit(event="message", text=text)
@@ -112,10 +124,9 @@ class RichReporter(Reporter):
         self.progress.update(task, rate=f"{rate:.1f} clips/s")
 
     def stage_end(self, stage: str, summary: dict[str, Any]) -> None:
-        parts = ", ".join(f"{v} {k}" for k, v in summary.items() if v and k != "seconds")
         task = self._tasks[stage]
         self.progress.update(task, completed=self.progress.tasks[task].total,
-                             description=f"{stage}: {parts or 'up to date'}")
+                             description=f"{stage}: {counts_text(summary) or 'up to date'}")
 
     def message(self, text: str) -> None:
         self.progress.console.print(text)

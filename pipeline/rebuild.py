@@ -67,7 +67,7 @@ def verify_rebuild(ws: Workspace, dag: Dag, per_stage: int = 3, stages: list[str
     store = _HashingStore(ws.blobs)
     try:
         scans = ws.scan(dag, manifest)
-        avail = ws.source_availability(scans)
+        avail = ws.source_availability(dag, scans)
         planner = Planner(manifest, ws.blobs, set(dag.sources))
         if stages:
             dag.upstream(stages)  # unknown names are an error

@@ -29,6 +29,8 @@ from .planner import (
     StagePlan,
     UnitPlan,
     derived_roots,
+    empty_reason,
+    not_configured,
     paused_gc,
 )
 from .progress import Reporter
@@ -62,6 +64,7 @@ class StageSummary:
     quarantined: int = 0
     removed: int = 0
     skipped: str = ""
+    note: str = ""  # "nothing to do (source x not configured)"
     seconds: float = 0.0
 
     def counts(self) -> dict[str, Any]:
@@ -165,7 +168,7 @@ class Runner:
                 if scan.memo_updates or scan.memo_removed:
                     manifest.update_source_memo(name, scan.memo_updates, scan.memo_removed)
             faults.checkpoint("after_scan")
-            avail = self.ws.source_availability(scans)
+            avail = self.ws.source_availability(dag, scans)
             planner = Planner(manifest, self.ws.blobs, set(dag.sources), self.opt.clips, self.opt.retry_quarantined)
             selected = dag.upstream(self.opt.stages) if self.opt.stages else dag.stages
             for st in selected:
@@ -178,7 +181,7 @@ class Runner:
                 summary = self._run_stage(plan, params[st.name], t0)
                 avail[st.name] = self._availability(plan, manifest, avail)
                 manifest.record_stage(run_id, st.name, summary.executed, summary.cached, summary.fresh,
-                                      summary.failed, summary.seconds)
+                                      summary.failed, summary.seconds, note=summary.note)
                 summaries.append(summary)
             manifest.confirm_stage_states(self.ws.blobs.signature(), planner.cas_signature,
                                           planner.verified_states | self.recorded)
@@ -198,16 +201,24 @@ class Runner:
                       upstream: dict[str, Availability]) -> Availability:
         """What an executed stage offers downstream: its committed outputs, and why others are missing."""
         st = plan.stage
+        if plan.idle:
+            return Availability(absent=plan.idle, empty_reason=not_configured(plan.idle))
         out = Availability(digests=manifest.outputs(st.name))
         children = dict(manifest.output_units(st.name)) if st.expand else {}
         out.roots = derived_roots(st, upstream, children)
+        failed = {unit for stage, unit, _ in self.failures if stage == st.name}
+        lost: dict[str, str] = {}  # units that produced nothing because they failed or were blocked
         for u in plan.units:
             if u.unit in out.digests or (st.expand and any(c in out.digests for c, _ in u.previous_outputs)):
                 continue
             if u.state in ("blocked", "quarantined", "missing", "stale"):
                 why = "quarantined" if u.state != "blocked" else f"blocked ({u.reason})"
+                if u.state != "stale" or u.unit in failed:
+                    lost[u.unit] = why
                 for clip in ([c for c, _ in u.previous_outputs] if st.expand else [u.unit]):
                     out.unavailable[clip] = why
+        if not out.digests:
+            out.empty_reason = empty_reason(st, len(plan.units) + len(plan.fresh_units), lost, upstream)
         return out
 
     # -- one stage ---------------------------------------------------------------------------
@@ -215,6 +226,15 @@ class Runner:
         st = plan.stage
         summary = StageSummary(st.name, skipped=plan.skipped)
         manifest = self.manifest
+        if plan.idle:
+            summary.note = not_configured(plan.idle)
+            with manifest:
+                for unit in plan.removed:
+                    manifest.drop_unit(st.name, unit)
+            summary.removed = len(plan.removed)
+            self.reporter.stage_idle(st.name, summary.note)
+            summary.seconds = time.perf_counter() - t0
+            return summary
         stale = plan.by_state("stale")
         up_to_date = len(plan.fresh_units) + len(plan.by_state("fresh")) + len(plan.by_state("cached"))
         self.reporter.stage_start(st.name, len(stale), up_to_date)
@@ -235,7 +255,7 @@ class Runner:
                     manifest.drop_unit(st.name, u.unit)
                     summary.blocked += 1
                 elif u.state == "missing":
-                    self._fail(plan, u, "MissingInput", u.reason, "")
+                    self._fail(plan, u, u.error_type, u.reason, "")
                     summary.failed += 1
         if stale:
             self._execute(plan, stale, params, summary)

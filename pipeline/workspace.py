@@ -15,13 +15,14 @@ from typing import Any
 
 from .cas import BlobStore
 from .config import Config, find_config, load_config
-from .dag import Dag, known_stage_names, load_dag
+from .dag import Dag, known_source_names, known_stage_names, load_dag
 from .environment import environment, environment_digest
 from .errors import ConfigError
 from .keys import StaticKey, static_key
 from .manifest import Manifest
 from .params import bind_params
-from .planner import PENDING, Availability, Planner, StagePlan, derived_roots, paused_gc
+from .planner import (PENDING, Availability, Planner, StagePlan, derived_roots, empty_reason, not_configured,
+                      paused_gc)
 from .sources import ScanResult, scan_source
 
 
@@ -100,10 +101,17 @@ class Workspace:
             raise ConfigError(f"{self.config.path.name}: run.dag is not set and no --dag was given")
         self.import_paths()
         dag = load_dag(spec)
+        name = self.config.path.name
         for src, source in dag.sources.items():
             if src not in self.config.sources and not source.optional:
-                raise ConfigError(f"{self.config.path.name}: sources.{src}.path is missing "
-                                  f"(DAG {dag.name!r} reads source {src!r})")
+                raise ConfigError(f"{name}: sources.{src}.path is missing (DAG {dag.name!r} reads source {src!r})")
+        unknown = sorted(set(self.config.sources) - set(dag.sources))
+        if unknown:  # one toml may serve several DAGs; a name that none reads is a typo
+            known = known_source_names(spec)
+            for src in unknown:
+                if src not in known:
+                    raise ConfigError(f"{name}: sources.{src}: no DAG reads a source {src!r} "
+                                      f"(DAG {dag.name!r} reads: {', '.join(sorted(dag.sources))})")
         return dag
 
     def bind_params(self, dag: Dag, spec: str | None = None) -> dict[str, Any]:
@@ -140,12 +148,28 @@ class Workspace:
                            if name in self.config.sources else ScanResult({}, [], [], 0))
                     for name, src in sorted(dag.sources.items())}
 
-    def source_availability(self, scans: dict[str, ScanResult]) -> dict[str, Availability]:
-        return {name: Availability(files=scan.files, is_source=True) for name, scan in scans.items()}
+    def source_availability(self, dag: Dag, scans: dict[str, ScanResult]) -> dict[str, Availability]:
+        """What each source offers: its files; an unconfigured one has nothing to do (or, when
+        supplementary, is an empty set); a configured one without files says so."""
+        avail: dict[str, Availability] = {}
+        for name, scan in scans.items():
+            source = dag.sources[name]
+            if name not in self.config.sources:
+                avail[name] = (Availability(is_source=True, supplementary=True) if source.supplementary else
+                               Availability(is_source=True, absent=frozenset({name}),
+                                            empty_reason=not_configured([name])))
+                continue
+            avail[name] = Availability(files=scan.files, is_source=True)
+            if not scan.files:
+                avail[name].empty_reason = (f"source {name} has no file matching {source.pattern!r} in "
+                                            f"{self.config.sources[name]}")
+        return avail
 
 
 def stage_availability(plan: StagePlan, upstream: dict[str, Availability]) -> Availability:
     """What a planned (not executed) stage will offer downstream: pending digests for stale units."""
+    if plan.idle:
+        return Availability(absent=plan.idle, empty_reason=not_configured(plan.idle))
     out = Availability(digests=dict(plan.fresh_outputs))
     children = dict(plan.fresh_parents)
     for u in plan.units:
@@ -164,6 +188,9 @@ def stage_availability(plan: StagePlan, upstream: dict[str, Availability]) -> Av
             for clip, _ in (u.previous_outputs if plan.stage.expand else [(u.unit, "")]):
                 out.unavailable[clip] = u.state if not u.reason else f"{u.state} ({u.reason})"
     out.roots = derived_roots(plan.stage, upstream, children)
+    if not out.digests and not out.incomplete:
+        lost = {u.unit: u.state for u in plan.units if u.state in ("quarantined", "blocked", "missing")}
+        out.empty_reason = empty_reason(plan.stage, len(plan.units) + len(plan.fresh_units), lost, upstream)
     return out
 
 
@@ -176,7 +203,7 @@ def plan_all(ws: Workspace, dag: Dag, stages: list[str] | None = None, clip_glob
     manifest = ws.manifest(readonly=True) if ws.manifest_path.exists() else Manifest(":memory:")
     try:
         scans = ws.scan(dag, manifest)
-        avail = ws.source_availability(scans)
+        avail = ws.source_availability(dag, scans)
         planner = Planner(manifest, ws.blobs, set(dag.sources), clip_glob, retry_quarantined)
         plans = []
         with paused_gc():

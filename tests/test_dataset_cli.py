@@ -139,13 +139,8 @@ def test_body_model_from_the_toml_drives_the_actor_joints(synth, tmp_path):
     ws = tmp_path / "ws"
     (ws / "raw").mkdir(parents=True)
     shutil.copytree(synth / "HumanAct12Poses", ws / "raw" / "HumanAct12Poses")
-    for empty in ("ntu", "humanact12", "uestc/info"):
-        (ws / "raw" / empty).mkdir(parents=True)
-    toml = ["[run]", 'dag = "sources"', "[executor]", 'kind = "serial"']
-    paths = {"ntu": "raw/ntu", "humanact12": "raw/humanact12", "humanact12_actor": "raw/HumanAct12Poses",
-             "uestc": "raw/uestc", "uestc_names": "raw/uestc", "uestc_frames": "raw/uestc", "uestc_classes": "raw/uestc"}
-    for name, path in paths.items():
-        toml += [f"[sources.{name}]", f'path = "{path}"']
+    toml = ["[run]", 'dag = "sources"', "[executor]", 'kind = "serial"',  # HumanAct12's ACTOR pickle only
+            "[sources.humanact12_actor]", 'path = "raw/HumanAct12Poses"']
     (ws / "pipeline.toml").write_text("\n".join(toml) + "\n")
     mp("-C", str(ws), "run")
 

@@ -34,10 +34,7 @@ def make_workspace(raw: Path, where: Path) -> Path:
     toml = ["[run]", 'dag = "sources"', "[executor]", 'kind = "serial"']
     for name, path in SOURCES.items():
         toml += [f"[sources.{name}]", f'path = "{path}"']
-    # Sources the DAG requires but this test does not exercise: empty folders.
-    for name in ("ntu", "humanact12_actor", "uestc", "uestc_names", "uestc_frames", "uestc_classes"):
-        (where / "empty").mkdir(exist_ok=True)
-        toml += [f"[sources.{name}]", 'path = "empty"']
+    # The DAG's other sources (NTU, HumanAct12, UESTC) are left out: their stages have nothing to do.
     (where / "pipeline.toml").write_text("\n".join(toml) + "\n")
     return where
 

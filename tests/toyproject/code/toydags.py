@@ -27,3 +27,11 @@ from toystages.regroup import gather, per_group, sized, stamped  # noqa: E402
 
 regroup_dag = Dag("regroup", sources=[Source("raw", pattern="*.txt")],
                   stages=[parse, gather, per_group, stamped, sized])
+
+from toystages.partial import (extra_keep, extra_offset, extra_parse, extra_report, extra_total,  # noqa: E402
+                               model_table, with_models)
+
+partial_dag = Dag("partial", sources=[Source("raw", pattern="*.txt"), Source("extra", pattern="*.txt", optional=True),
+                                      Source("models", pattern="*", optional=True, supplementary=True)],
+                  stages=[parse, extra_parse, extra_keep, extra_total, extra_report, extra_offset, model_table,
+                          with_models])
