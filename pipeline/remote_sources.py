@@ -6,8 +6,14 @@ version (ETag, generation, md5, mtime or creation time), kept in the memo's ``in
 rescan costs one listing and re-reads only changed files.
 
 Stages still receive a ``SourceFile`` with a local ``.path``: a worker fetches a remote file into a
-content-addressed cache (``$MOTIONPIPE_SOURCE_CACHE``, default ``<tmp>/motionpipe-sources``) under
-``<digest>/<file name>``, checks its sha256 against the scanned digest, and reuses it afterwards.
+content-addressed cache (``$MOTIONPIPE_SOURCE_CACHE``, default ``<tmp>/motionpipe-sources-<uid>``)
+under ``<ab>/<digest>/<file name>``, checks its sha256 against the scanned digest, and reuses it
+afterwards. The cache trusts nothing it did not check: every hit is re-hashed, and a copy whose bytes
+no longer match its digest is replaced by a fresh fetch (written to a temporary file, verified, then
+``os.replace``d, so a crash never leaves a partial file under the final name). The default folder
+sits in the shared temp folder, so it is created ``0700`` and refused (``SourceError``) unless it is
+a real folder owned by this user and not writable by others; a folder named by
+``$MOTIONPIPE_SOURCE_CACHE`` is the user's choice and is only created ``0700`` when missing.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import os
 import secrets
+import stat
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -101,15 +108,51 @@ def scan_remote_source(source: Source, url: str, memo: dict[str, tuple[str, str]
 
 
 def cache_root() -> str:
-    return os.environ.get("MOTIONPIPE_SOURCE_CACHE") or os.path.join(tempfile.gettempdir(), "motionpipe-sources")
+    """``$MOTIONPIPE_SOURCE_CACHE``, else a per-user folder in the temp folder."""
+    explicit = os.environ.get("MOTIONPIPE_SOURCE_CACHE")
+    if explicit:
+        return explicit
+    name = f"motionpipe-sources-{os.getuid()}" if hasattr(os, "getuid") else "motionpipe-sources"
+    return os.path.join(tempfile.gettempdir(), name)
+
+
+def _ready_cache_root() -> str:
+    """``cache_root()``, created ``0700`` if missing; the default one must be ours and closed to others
+    (another user could pre-create a predictable folder in a shared ``/tmp`` and plant or swap files)."""
+    root = cache_root()
+    try:
+        os.makedirs(root, mode=0o700, exist_ok=True)
+    except OSError as exc:
+        raise SourceError(f"source cache {root}: cannot create it: {exc}; set MOTIONPIPE_SOURCE_CACHE "
+                          f"to a folder of yours") from None
+    if not os.environ.get("MOTIONPIPE_SOURCE_CACHE") and hasattr(os, "getuid"):
+        st = os.lstat(root)
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o022:
+            raise SourceError(f"source cache {root} is not a folder owned by this user and closed to others "
+                              f"(a symlink, another owner, or group/other-writable); remove it or set "
+                              f"MOTIONPIPE_SOURCE_CACHE to a folder of yours")
+    return root
+
+
+def _local_copy_matches(local: str, digest: str) -> bool:
+    """Whether ``local`` exists and its bytes hash to ``digest`` (checked on every cache hit)."""
+    h = hashlib.sha256()
+    try:
+        with open(local, "rb") as f:
+            while chunk := f.read(_CHUNK):
+                h.update(chunk)
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
+        return False
+    return h.hexdigest() == digest
 
 
 def fetch_source_file(url: str, rel: str, digest: str) -> str:
     """A local copy of a remote source file with the scanned ``digest``; raises ``SourceError`` when
-    the remote bytes changed since the scan."""
-    folder = os.path.join(cache_root(), digest[:2], digest)
+    the remote bytes changed since the scan. A cached copy is re-hashed on every call; one that does
+    not match (tampered, corrupted) is replaced by a fresh, verified fetch."""
+    folder = os.path.join(_ready_cache_root(), digest[:2], digest)
     local = os.path.join(folder, os.path.basename(rel) or "file")
-    if os.path.isfile(local):
+    if _local_copy_matches(local, digest):
         return local
     os.makedirs(folder, exist_ok=True)
     fs, path = _fs_and_root(url)
@@ -123,9 +166,9 @@ def fetch_source_file(url: str, rel: str, digest: str) -> str:
         if h.hexdigest() != digest:
             raise SourceError(f"source file {url} changed since the scan (sha256 {h.hexdigest()[:16]}, "
                               f"scanned {digest[:16]}); run again")
-        os.replace(tmp, local)
+        os.replace(tmp, local)  # atomic: over a bad copy too, and readers holding it open keep theirs
     except FileNotFoundError:
-        if not os.path.isfile(local):
+        if not _local_copy_matches(local, digest):  # another worker may have fetched it meanwhile
             raise SourceError(f"source file {url} disappeared since the scan; run again") from None
     finally:
         if os.path.exists(tmp):

@@ -202,3 +202,70 @@ def test_remote_source_files_reach_stages_as_verified_local_copies(tmp_path, mem
     with pytest.raises(SourceError, match="disappeared since the scan"):
         fetch_source_file(url, "S001C001P001R001A001.skeleton", hashlib.sha256(b"new").hexdigest())
     assert not list((tmp_path / "source-cache").rglob("*.part"))
+
+
+def test_a_tampered_cached_source_file_is_refetched_not_returned(tmp_path, memory_url):
+    """Every cache hit is re-hashed: changed bytes in the cache folder are replaced by the true ones,
+    and with the remote file gone they are an error, never data."""
+    from pipeline.remote_sources import fetch_source_file
+
+    fs = fsspec.filesystem("memory")
+    url = f"{memory_url}/raw/S001C001P001R001A001.skeleton"
+    fs.pipe_file(url[len("memory:/"):], b"frames")
+    digest = hashlib.sha256(b"frames").hexdigest()
+    local = Path(fetch_source_file(url, "S001C001P001R001A001.skeleton", digest))
+    local.write_bytes(b"FRAMES")  # same size, other bytes
+    assert fetch_source_file(url, "S001C001P001R001A001.skeleton", digest) == str(local)
+    assert local.read_bytes() == b"frames"
+    local.write_bytes(b"fram")  # truncated, as by a crash of a non-atomic writer
+    assert Path(fetch_source_file(url, "S001C001P001R001A001.skeleton", digest)).read_bytes() == b"frames"
+    local.write_bytes(b"planted")
+    fs.rm_file(url[len("memory:/"):])
+    with pytest.raises(SourceError, match="disappeared since the scan"):
+        fetch_source_file(url, "S001C001P001R001A001.skeleton", digest)
+    assert not list((tmp_path / "source-cache").rglob("*.part"))
+
+
+def test_a_run_reads_the_true_bytes_behind_a_tampered_source_cache(tmp_path, memory_url):
+    np = pytest.importorskip("numpy")
+    ref, _ = _run(_demo_workspace(tmp_path / "a", memory_url + "/a"), executor="serial")
+    cached = sorted((tmp_path / "source-cache").rglob("clip_*.npy"))
+    assert len(cached) == 24
+    for path in cached:  # still valid arrays, so a reader would not notice
+        np.save(path.with_suffix(".tmp.npy"), np.load(path) * 2)
+        path.with_suffix(".tmp.npy").replace(path)
+    # same raw bytes under another root: same digests, so every fetch is a cache hit on a tampered copy
+    ws, summary = _run(_demo_workspace(tmp_path / "b", memory_url + "/b"), executor="serial")
+    assert summary.ok and summary.executed == 151
+    assert _content(ws) == _content(ref)
+    assert ws.blobs.digest_set() == ref.blobs.digest_set()
+    for path in cached:
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == path.parent.name
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "getuid"), reason="POSIX ownership")
+def test_the_default_source_cache_is_private_and_checked(tmp_path, memory_url, monkeypatch):
+    import os
+    import tempfile
+
+    from pipeline.remote_sources import cache_root, fetch_source_file
+
+    monkeypatch.delenv("MOTIONPIPE_SOURCE_CACHE")
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "shared-tmp"))
+    (tmp_path / "shared-tmp").mkdir()
+    root = tmp_path / "shared-tmp" / f"motionpipe-sources-{os.getuid()}"
+    assert cache_root() == str(root)
+    fs = fsspec.filesystem("memory")
+    url = f"{memory_url}/raw/x.skeleton"
+    fs.pipe_file(url[len("memory:/"):], b"frames")
+    digest = hashlib.sha256(b"frames").hexdigest()
+    assert Path(fetch_source_file(url, "x.skeleton", digest)).parent.parent.parent == root
+    assert root.stat().st_mode & 0o777 == 0o700
+    root.chmod(0o777)  # as if pre-created, open to everyone
+    with pytest.raises(SourceError, match="not a folder owned by this user"):
+        fetch_source_file(url, "x.skeleton", digest)
+    shutil.rmtree(root)
+    (tmp_path / "elsewhere").mkdir()
+    root.symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(SourceError, match="MOTIONPIPE_SOURCE_CACHE"):
+        fetch_source_file(url, "x.skeleton", digest)

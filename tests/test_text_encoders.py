@@ -103,3 +103,95 @@ def test_encode_cached_reuses_the_cache_file(tmp_path):
     second = encode_cached(again, ["a", "banana"], cache)
     assert again.seen == ["banana"]  # "a" came from the file
     assert second[0].tolist() == first[1].tolist() and second[1].tolist() == [6.0, 3.0, 1.0]
+
+
+def _fake_clip(monkeypatch) -> list[str]:
+    """A stand-in ``clip`` package whose model's features depend on the weights file's first byte."""
+    import types
+
+    import torch
+
+    encoded: list[str] = []
+
+    class Model(torch.nn.Module):
+        def __init__(self, offset: float):
+            super().__init__()
+            self.text_projection = torch.nn.Parameter(torch.zeros(4, 4))
+            self.offset = offset
+
+        def encode_text(self, tokens):
+            return tokens.float() + self.offset
+
+    def tokenize(texts, truncate):
+        encoded.extend(texts)
+        return torch.tensor([[len(t), t.count("a"), 1, 0] for t in texts])
+
+    module = types.ModuleType("clip")
+    module.load = lambda path, device, jit: (Model(float(Path(path).read_bytes()[0])), None)
+    module.tokenize = tokenize
+    monkeypatch.setitem(sys.modules, "clip", module)
+    return encoded
+
+
+def test_the_clip_cache_is_keyed_by_the_weights_content_not_its_name(tmp_path, monkeypatch):
+    import hashlib
+    import os
+    import time
+
+    encoded = _fake_clip(monkeypatch)
+    weights, cache = tmp_path / "ViT-B-32.pt", tmp_path / "text_cache-clip-4.pt"
+    weights.write_bytes(b"\x01" * 64)
+    first = make_text_encoder("clip", weights=weights)
+    a = encode_cached(first, TEXTS, cache)
+    assert sorted(encoded) == sorted(TEXTS) and a[0].tolist() == [40.0 + 1, 2 + 1, 1 + 1, 0 + 1]
+    encoded.clear()
+    assert encode_cached(make_text_encoder("clip", weights=weights), TEXTS, cache).tolist() == a.tolist()
+    assert encoded == []  # same weights: served from the cache file
+    # other weights under the same name, same size and mtime: describe() cannot tell them apart
+    mtime = weights.stat().st_mtime_ns
+    time.sleep(0.05)  # past the file system's coarse clock tick, so the ctime moves
+    weights.write_bytes(b"\x02" * 64)
+    os.utime(weights, ns=(mtime, mtime))
+    second = make_text_encoder("clip", weights=weights)
+    assert second.describe() == first.describe()
+    b = encode_cached(second, TEXTS, cache)
+    assert sorted(encoded) == sorted(TEXTS)  # recomputed, not the stale features
+    assert (b - a).tolist() == [[1.0] * 4] * 3
+    encoded.clear()
+    assert encode_cached(make_text_encoder("clip", weights=weights), TEXTS, cache).tolist() == b.tolist()
+    assert encoded == [] and not list(tmp_path.glob("*.tmp"))
+    # the key is describe() plus the sha256 of the bytes
+    import torch
+
+    key = torch.load(cache, weights_only=True)["encoder"]
+    assert key == {**second.describe(), "weights_sha256": hashlib.sha256(b"\x02" * 64).hexdigest()}
+
+
+def test_a_model_folder_digest_follows_its_files(tmp_path):
+    from stages.training.text_encoders import weights_digest
+
+    folder = tmp_path / "all-MiniLM-L6-v2"
+    (folder / "1_Pooling").mkdir(parents=True)
+    (folder / "model.safetensors").write_bytes(b"weights")
+    (folder / "1_Pooling" / "config.json").write_text("{}")
+    before = weights_digest(folder)
+    (folder / ".cache").mkdir()
+    (folder / ".cache" / "lock").write_text("x")
+    assert weights_digest(folder) == before  # hidden bookkeeping is not the model
+    (folder / "1_Pooling" / "config.json").write_text("[]")
+    assert weights_digest(folder) != before
+    (folder / "1_Pooling" / "config.json").write_text("{}")
+    assert weights_digest(folder) == before
+    (folder / "1_Pooling" / "config.json").rename(folder / "config.json")  # same bytes, other place
+    assert weights_digest(folder) != before
+
+
+def test_an_unreadable_cache_file_is_recomputed_and_replaced(tmp_path):
+    cache = tmp_path / "cache.pt"
+    cache.write_bytes(b"PK\x03\x04 truncated")
+    enc = _Counting()
+    out = encode_cached(enc, ["abc", "a"], cache)
+    assert sorted(enc.seen) == ["a", "abc"] and out[0].tolist() == [3.0, 1.0, 1.0]
+    again = _Counting()
+    encode_cached(again, ["a"], cache)
+    assert again.seen == [] and not list(tmp_path.glob("*.tmp"))

@@ -11,14 +11,18 @@
   optional extra ``sentence-transformers``). Never downloads.
 
 :func:`encode_cached` encodes a caption list once and, for the network encoders, keeps the features
-in a cache file next to the run (reused on resume).
+in a cache file next to the run (reused on resume). The cache is keyed by ``cache_key()`` where an
+encoder has one: ``describe()`` plus the sha256 of the weights' bytes (:func:`weights_digest`), so a
+different weights file under the same name never reuses stale features.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import pickle
 import re
+import secrets
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
@@ -125,6 +129,10 @@ class ClipTextEncoder:
     def describe(self) -> dict:
         return {"name": self.name, "dim": self.dim, "weights": self.weights.name}
 
+    def cache_key(self) -> dict:
+        """What :func:`encode_cached` keys features by: ``describe()`` and the weights' content digest."""
+        return {**self.describe(), "weights_sha256": weights_digest(self.weights)}
+
 
 class MiniLMTextEncoder:
     """A sentence-transformers model (e.g. all-MiniLM-L6-v2) from a local folder."""
@@ -157,6 +165,45 @@ class MiniLMTextEncoder:
     def describe(self) -> dict:
         return {"name": self.name, "dim": self.dim, "weights": self.weights.name}
 
+    def cache_key(self) -> dict:
+        """What :func:`encode_cached` keys features by: ``describe()`` and the model folder's digest."""
+        return {**self.describe(), "weights_sha256": weights_digest(self.weights)}
+
+
+# (path, dev, inode, size, mtime_ns, ctime_ns) of every file -> digest: each weights file is hashed
+# once per process while it is unchanged (ctime moves on any write, even one that restores mtime)
+_DIGESTS: dict[tuple, str] = {}
+
+
+def _file_sha256(path: Path) -> str:
+    st = path.stat()
+    key = (str(path.resolve()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    hit = _DIGESTS.get(key)
+    if hit is None:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            while chunk := f.read(1 << 20):
+                h.update(chunk)
+        hit = _DIGESTS[key] = h.hexdigest()
+    return hit
+
+
+def weights_digest(path: str | os.PathLike) -> str:
+    """sha256 of a weights file's bytes; for a model folder, sha256 over its files' relative paths and
+    sha256s (sorted; hidden entries such as ``.cache/`` skipped). Memoised per process by
+    path, inode, size, mtime and ctime."""
+    path = Path(path)
+    if not path.is_dir():
+        return _file_sha256(path)
+    h = hashlib.sha256(b"motionpipe-weights-folder\0")
+    files = []
+    for dirpath, dirnames, filenames in os.walk(path):
+        dirnames[:] = [d for d in dirnames if not d.startswith(".")]
+        files += [Path(dirpath, f) for f in filenames if not f.startswith(".")]
+    for file in sorted(files, key=lambda f: f.relative_to(path).as_posix()):
+        h.update(f"{file.relative_to(path).as_posix()}\0{_file_sha256(file)}\n".encode())
+    return h.hexdigest()
+
 
 def _local_path(weights, kind: str, what: str, *, folder: bool) -> Path:
     if weights is None or str(weights) == "":
@@ -184,14 +231,23 @@ def make_text_encoder(kind: str = "hashing", *, dim: int = 512, weights: str | o
 def encode_cached(encoder: TextEncoder, texts: list[str], cache: str | os.PathLike | None = None,
                   batch_size: int = 256) -> "torch.Tensor":
     """Features (len(texts), dim) float32 of ``texts``; for cacheable encoders, read/extend ``cache``
-    (a ``torch.save`` file of {"encoder", "texts", "features"}, loadable with ``weights_only``)."""
+    (a ``torch.save`` file of {"encoder", "texts", "features"}, loadable with ``weights_only``).
+    ``"encoder"`` is the encoder's ``cache_key()`` (else ``describe()``); a file with another key, or
+    one that does not load, is ignored and rewritten. Writes go to a temporary file, then
+    ``os.replace``, so a crash never leaves a partial cache."""
     import torch
 
     use_cache = cache is not None and getattr(encoder, "cacheable", False)
     known: dict[str, torch.Tensor] = {}
+    key = None
+    if use_cache:
+        key = encoder.cache_key() if hasattr(encoder, "cache_key") else encoder.describe()
     if use_cache and Path(cache).is_file():
-        stored = torch.load(cache, map_location="cpu", weights_only=True)
-        if stored.get("encoder") == encoder.describe():
+        try:
+            stored = torch.load(cache, map_location="cpu", weights_only=True)
+        except (OSError, EOFError, RuntimeError, ValueError, pickle.UnpicklingError):  # unreadable: rewrite
+            stored = {}
+        if isinstance(stored, dict) and stored.get("encoder") == key:
             known = dict(zip(stored["texts"], stored["features"]))
     missing = sorted(set(texts) - set(known))
     for start in range(0, len(missing), batch_size):
@@ -203,10 +259,12 @@ def encode_cached(encoder: TextEncoder, texts: list[str], cache: str | os.PathLi
         known.update(zip(chunk, feats.float()))
     if use_cache and missing:
         order = sorted(known)
-        tmp = Path(f"{cache}.tmp")
-        torch.save({"encoder": encoder.describe(), "texts": order,
-                    "features": torch.stack([known[t] for t in order])}, tmp)
-        os.replace(tmp, cache)
+        tmp = Path(f"{cache}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        try:
+            torch.save({"encoder": key, "texts": order, "features": torch.stack([known[t] for t in order])}, tmp)
+            os.replace(tmp, cache)
+        finally:
+            tmp.unlink(missing_ok=True)
     if not texts:
         return torch.zeros((0, encoder.dim), dtype=torch.float32)
     return torch.stack([known[t] for t in texts]).float()
