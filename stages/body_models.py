@@ -23,8 +23,19 @@ Model files, as ``smplx`` 0.1.28 reads them (its ``body_models.py``):
   10 (or 100) expression directions in ``shapedirs`` after the 10 (or 300) shape directions;
 * containers: SMPL ``.pkl`` (we also accept ``.npz``), SMPL-H ``.pkl`` or ``.npz``, SMPL-X
   ``.npz`` or ``.pkl``. Pickles are Python-2 pickles (read with latin1); the original SMPL and
-  SMPL-H pickles contain chumpy objects and must be cleaned first (smplx's ``tools/clean_ch.py``).
-  Pickles can run code when read: load only model files you trust.
+  SMPL-H pickles hold ``chumpy.ch.Ch`` arrays (``v_template``, ``shapedirs``, ``posedirs``,
+  ``weights``) and a ``scipy.sparse`` CSC ``J_regressor``; the SMPL-X ``.npz`` holds pickled
+  dicts (``joint2num``, ``part2num``).
+* Model files are untrusted input: nothing in one runs. A ``.pkl`` goes through the restricted
+  unpickler (``stages/readers/safe_pickle.py``): chumpy objects and CSC matrices become inert
+  stand-ins, rebuilt here as numpy arrays from their pickled state (``Ch`` -> its ``x``; the
+  reorderings ``Select``/``transpose``/``Reshape`` of those; CSC -> dense) without importing
+  chumpy or scipy; any other class is refused, naming the file. A computed chumpy expression in
+  a key smplx uses is an error (clean the file with smplx's ``tools/clean_ch.py`` where you trust
+  it); in other keys it is ignored. An ``.npz`` is read with ``allow_pickle=False``, and only the
+  keys smplx uses (``_MODEL_KEYS``), so an object array there is refused naming file and key, and
+  one elsewhere is never read. smplx never opens the file: SMPL/SMPL-H get the arrays as
+  ``data_struct``, SMPL-X (which has no such argument) a private temporary ``.npz`` of them.
 * AMASS's "extended SMPL+H" ``model.npz`` has no hand PCA arrays; with ``use_pca=False`` (the
   default, AMASS stores full axis-angle hand poses) we supply identity components and zero means.
 
@@ -46,7 +57,7 @@ import contextlib
 import io
 import logging
 import os
-import pickle
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -55,6 +66,8 @@ import numpy as np
 
 from pipeline.errors import MotionpipeError
 from schemas.skeletons import SMPL_24, SMPLH_52, SMPLX_55
+from stages.readers.errors import ReaderError
+from stages.readers.safe_pickle import PickledArrayError, StandIn, UnsafePickleError, load_array, load_pickle
 
 __all__ = [
     "BodyModelConfig", "BodyModel", "BodyModelError", "BodyModelFileNotFound",
@@ -220,33 +233,163 @@ def _resolve_file(config: BodyModelConfig) -> Path:
         f"no {config.model_type} model file for gender {config.gender} in {config.path} (tried {tried})")
 
 
-def _read_model_file(path: Path) -> dict[str, Any]:
-    """The file's arrays as a dict; every read failure becomes a BodyModelError naming the file."""
+# What smplx 0.1.28 reads from a model (SMPL: the first seven; SMPL-H adds the hand PCA arrays,
+# SMPL-X the landmarks). Nothing else in a model file is read (.npz) or kept (.pkl).
+_MODEL_KEYS = ("v_template", "f", "J_regressor", "weights", "kintree_table", "shapedirs", "posedirs",
+               "hands_componentsl", "hands_componentsr", "hands_meanl", "hands_meanr",
+               "lmk_faces_idx", "lmk_bary_coords")
+# Foreign classes the official pickles contain, rebuilt from their pickled state by
+# _rebuild_stand_in (never imported): chumpy arrays (every chumpy class is accepted as an inert
+# record; only those below can be turned into arrays) and scipy.sparse CSC matrices (J_regressor;
+# module scipy.sparse.csc in the Python 2 files, scipy.sparse._csc in newer ones).
+_CSC_NAMES = frozenset(f"{m}.csc_matrix" for m in ("scipy.sparse", "scipy.sparse.csc", "scipy.sparse._csc"))
+_MODEL_STAND_INS = frozenset({"chumpy.*"}) | _CSC_NAMES
+_MAX_DENSE_ELEMENTS = 1 << 27  # cap on a densified sparse matrix (SMPL-X J_regressor: 55 x 10475)
+_MAX_STAND_IN_DEPTH = 16
+
+
+class _NotRebuildable(Exception):
+    """A stand-in (chumpy / scipy object) in a model pickle that cannot be turned into an array."""
+
+
+def _numeric(value: Any, what: str) -> np.ndarray:
+    if not isinstance(value, np.ndarray) or value.dtype.kind not in "biuf":
+        raise _NotRebuildable(f"{what} is not a numeric array ({type(value).__name__})")
+    return value
+
+
+def _int_tuple(value: Any, what: str) -> tuple[int, ...]:
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return (int(value),)
+    if not isinstance(value, (tuple, list)) or not all(
+            isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in value):
+        raise _NotRebuildable(f"{what} is not a tuple of integers ({value!r:.60})")
+    return tuple(int(v) for v in value)
+
+
+def _dense_from_csc(state: dict) -> np.ndarray:
+    """The dense matrix of a pickled scipy CSC matrix's state (data, indices, indptr, _shape)."""
+    shape = _int_tuple(state.get("_shape", state.get("shape")), "its shape")
+    data = _numeric(state.get("data"), "its data")
+    indices = _numeric(state.get("indices"), "its indices")
+    indptr = _numeric(state.get("indptr"), "its indptr")
+    if len(shape) != 2 or min(shape) < 0 or shape[0] * shape[1] > _MAX_DENSE_ELEMENTS:
+        raise _NotRebuildable(f"shape {shape} is not a plausible 2-D model matrix")
+    n_rows, n_cols = shape
+    if data.ndim != 1 or indices.shape != data.shape or indptr.shape != (n_cols + 1,) \
+            or indices.dtype.kind not in "iu" or indptr.dtype.kind not in "iu":
+        raise _NotRebuildable("data / indices / indptr do not form a CSC matrix")
+    counts = np.diff(indptr.astype(np.int64))
+    if indptr[0] != 0 or indptr[-1] != data.size or (counts < 0).any() \
+            or (data.size and (indices.min() < 0 or indices.max() >= n_rows)):
+        raise _NotRebuildable("indptr / indices are out of range")
+    out = np.zeros(shape, dtype=np.result_type(data.dtype, np.float64))
+    cols = np.repeat(np.arange(n_cols), counts)
+    np.add.at(out, (indices.astype(np.int64), cols), data)  # duplicates add up, as in scipy
+    return out
+
+
+def _rebuild_stand_in(value: Any, depth: int = 0) -> Any:
+    """``value`` with a chumpy / scipy stand-in replaced by the numpy array it stands for."""
+    if not isinstance(value, StandIn):
+        return value
+    name = value.global_name
+    if depth > _MAX_STAND_IN_DEPTH:
+        raise _NotRebuildable(f"{name} objects nested too deeply")
+    state = value.state
+    if not isinstance(state, dict):
+        raise _NotRebuildable(f"{name} object without a state dict")
+    try:
+        if name in _CSC_NAMES:
+            return _dense_from_csc(state)
+        if name == "chumpy.ch.Ch":  # a leaf chumpy array: its value is the 'x' term
+            return np.asarray(_numeric(_rebuild_stand_in(state.get("x"), depth + 1), f"{name}.x"))
+        if name in ("chumpy.reordering.Select", "chumpy.reordering.transpose", "chumpy.reordering.Reshape"):
+            a = _numeric(np.asarray(_rebuild_stand_in(state.get("a"), depth + 1)), f"{name}.a")
+            if name.endswith("Select"):  # a.ravel()[idxs], reshaped to preferred_shape if given
+                idxs = _numeric(np.asarray(state.get("idxs")), f"{name}.idxs")
+                if idxs.dtype.kind not in "iu" or (idxs.size and (idxs.min() < 0 or idxs.max() >= a.size)):
+                    raise _NotRebuildable(f"{name}.idxs are not indices into its array")
+                out = a.ravel()[idxs.astype(np.int64)]
+                if "preferred_shape" in state:
+                    out = out.reshape(_int_tuple(state["preferred_shape"], f"{name}.preferred_shape"))
+                return out
+            if name.endswith("transpose"):  # C order, as chumpy's transpose returns it
+                axes = state.get("axes")
+                return np.ascontiguousarray(
+                    np.transpose(a, None if axes is None else _int_tuple(axes, f"{name}.axes")))
+            return a.reshape(_int_tuple(state.get("newshape"), f"{name}.newshape"))
+    except _NotRebuildable:
+        raise
+    except (ValueError, TypeError, IndexError) as exc:
+        raise _NotRebuildable(f"{name}: {exc}") from None
+    raise _NotRebuildable(f"unsupported {name} object (a computed chumpy expression)")
+
+
+def _read_pickle_model(path: Path) -> dict[str, Any]:
+    try:
+        raw = load_pickle(path, stand_ins=_MODEL_STAND_INS)
+    except UnsafePickleError as exc:
+        raise BodyModelError(
+            f"{path}: refused to load the model file: it asks to unpickle {exc.global_name!r}, which no "
+            "body model needs (only numpy arrays, plain containers, chumpy arrays and scipy CSC "
+            "matrices are rebuilt); nothing in it was run") from None
+    except ReaderError as exc:
+        raise BodyModelError(f"{path}: cannot read model file (truncated or corrupt?): "
+                             f"{_reason(exc, path)}") from None
+    if not isinstance(raw, dict):
+        stand_in = isinstance(raw, StandIn) or (isinstance(raw, type) and issubclass(raw, StandIn))
+        what = raw.global_name if stand_in else type(raw).__name__
+        raise BodyModelError(f"{path}: expected a pickled dict of model arrays, got {what}")
+    data = {}
+    for key in _MODEL_KEYS:
+        if key not in raw:
+            continue
+        try:
+            data[key] = _rebuild_stand_in(raw[key])
+        except _NotRebuildable as exc:
+            raise BodyModelError(
+                f"{path}: model key {key!r} cannot be read without chumpy: {exc}; convert the file "
+                "to plain numpy arrays (smplx's tools/clean_ch.py, in an environment you trust)") from None
+    return data
+
+
+def _reason(exc: Exception, path: Path) -> str:
+    text = str(exc)
+    prefix = f"{path}: "
+    return text[len(prefix):] if text.startswith(prefix) else text
+
+
+def _read_model_file(path: Path) -> dict[str, np.ndarray]:
+    """The model arrays smplx uses (``_MODEL_KEYS`` present in the file), read without running
+    anything from it; every failure is a BodyModelError naming the file (and the key).
+
+    ``.pkl``: the restricted unpickler, with chumpy arrays and scipy CSC matrices rebuilt as
+    numpy arrays. ``.npz``: ``allow_pickle=False``, and only those keys are read, so a pickled
+    object array elsewhere in the archive (SMPL-X's ``joint2num``/``part2num``) is never opened.
+    """
     suffix = path.suffix.lower()
     if suffix not in (".pkl", ".npz"):
         raise BodyModelError(f"{path}: unsupported model file type {suffix or '(none)'!r}; "
                              "expected .pkl or .npz")
-    try:
-        if suffix == ".pkl":
-            with open(path, "rb") as fh:
-                data = pickle.load(fh, encoding="latin1")
-            if not isinstance(data, dict):
-                raise BodyModelError(f"{path}: expected a pickled dict of model arrays, "
-                                     f"got {type(data).__name__}")
-            return data
-        with np.load(path, allow_pickle=True) as npz:
-            return {key: npz[key] for key in npz.files}
-    except BodyModelError:
-        raise
-    except ModuleNotFoundError as exc:
-        if exc.name and exc.name.split(".")[0] == "chumpy":
-            raise BodyModelError(
-                f"{path}: the pickle contains chumpy objects; convert it to plain numpy arrays "
-                "(smplx's tools/clean_ch.py) or install chumpy") from exc
-        raise BodyModelError(f"{path}: cannot read model file: {exc}") from exc
-    except Exception as exc:  # noqa: BLE001 - any read failure means a damaged file
-        raise BodyModelError(f"{path}: cannot read model file (truncated or corrupt?): "
-                             f"{type(exc).__name__}: {exc}") from exc
+    if suffix == ".pkl":
+        data = _read_pickle_model(path)
+    else:
+        try:
+            data = load_array(path, keys=_MODEL_KEYS)
+        except PickledArrayError as exc:
+            raise BodyModelError(f"{path}: model key {exc.key!r} is a pickled object array; refused "
+                                 "(model arrays are read with allow_pickle=False)") from None
+        except ReaderError as exc:
+            raise BodyModelError(f"{path}: cannot read model file (truncated or corrupt?): "
+                                 f"{_reason(exc, path)}") from None
+        if not isinstance(data, dict):
+            raise BodyModelError(f"{path}: expected an .npz archive of model arrays, got a single .npy array")
+    for key, value in data.items():
+        if not isinstance(value, np.ndarray) or value.dtype.kind not in "biuf":
+            what = f"{value.dtype} array" if isinstance(value, np.ndarray) else type(value).__name__
+            raise BodyModelError(f"{path}: model key {key!r} must be a numeric array, got {what}")
+    return data
 
 
 def _shape(value: Any) -> tuple[int, ...] | None:
@@ -351,6 +494,35 @@ class _Struct:
         self.__dict__.update(data)
 
 
+# Handed to smplx as model_path where it gets a data_struct: it never opens it (and an smplx that
+# tried would fail on the missing file rather than read the user's model file itself).
+_NO_MODEL_PATH = os.path.join(os.sep, "nonexistent", "motionpipe-model-arrays-given")
+
+
+def _build_smplx_module(smplx: Any, model_type: str, data: dict[str, np.ndarray], kwargs: dict) -> Any:
+    """The smplx module built from already-read, checked arrays; smplx never sees the user's file.
+
+    SMPL and SMPL-H take the arrays as ``data_struct``. smplx 0.1.28's SMPLX has no such argument
+    and always loads a file (``np.load(..., allow_pickle=True)`` for .npz), so it gets a private
+    temporary ``.npz`` holding only these numeric arrays: there is nothing in it to unpickle.
+    """
+    if model_type == "smpl":
+        return smplx.SMPL(_NO_MODEL_PATH, data_struct=_Struct(data), **kwargs)
+    if model_type == "smplh":
+        if "hands_componentsl" not in data:  # AMASS model.npz: axis-angle hands only
+            data = dict(data)
+            for side in "lr":
+                data[f"hands_components{side}"] = np.eye(3 * _HAND_JOINTS)
+                data[f"hands_mean{side}"] = np.zeros(3 * _HAND_JOINTS)
+        return smplx.SMPLH(_NO_MODEL_PATH, data_struct=_Struct(data), ext="npz", **kwargs)
+    if any(value.dtype.hasobject for value in data.values()):  # _read_model_file guarantees this
+        raise BodyModelError("internal error: object arrays reached the SMPL-X copy")
+    with tempfile.TemporaryDirectory(prefix="motionpipe-smplx-") as tmp:  # mode 0700
+        copy = os.path.join(tmp, "SMPLX_ARRAYS.npz")
+        np.savez(copy, **data)
+        return smplx.SMPLX(copy, ext="npz", use_face_contour=False, **kwargs)
+
+
 def load_body_model(config: BodyModelConfig) -> BodyModel:
     """Check the model file ``config`` points at and build the ``smplx`` model from it.
 
@@ -369,25 +541,14 @@ def load_body_model(config: BodyModelConfig) -> BodyModel:
     data = _read_model_file(path)
     _check_model_arrays(data, path, config)
     dtype = torch.float32 if config.dtype == "float32" else torch.float64
-    ext = path.suffix.lower().lstrip(".")
     kwargs = dict(gender=config.gender, num_betas=config.num_betas, dtype=dtype, batch_size=1)
     if config.model_type != "smpl":
         kwargs.update(use_pca=config.use_pca, num_pca_comps=config.num_pca_comps,
-                      flat_hand_mean=config.flat_hand_mean, ext=ext)
+                      flat_hand_mean=config.flat_hand_mean)
     captured = io.StringIO()
     try:
         with contextlib.redirect_stdout(captured):  # smplx prints its shape-space warnings
-            if config.model_type == "smpl":
-                module = smplx.SMPL(str(path), data_struct=_Struct(data), **kwargs)
-            elif config.model_type == "smplh":
-                if "hands_componentsl" not in data:  # AMASS model.npz: axis-angle hands only
-                    data = dict(data)
-                    for side in "lr":
-                        data[f"hands_components{side}"] = np.eye(3 * _HAND_JOINTS)
-                        data[f"hands_mean{side}"] = np.zeros(3 * _HAND_JOINTS)
-                module = smplx.SMPLH(str(path), data_struct=_Struct(data), **kwargs)
-            else:  # SMPLX reads the file itself (it takes no data_struct)
-                module = smplx.SMPLX(str(path), use_face_contour=False, **kwargs)
+            module = _build_smplx_module(smplx, config.model_type, data, kwargs)
     except Exception as exc:  # noqa: BLE001 - report which file smplx choked on
         raise BodyModelError(f"{path}: smplx could not build a {config.model_type} model: "
                              f"{type(exc).__name__}: {exc}") from exc

@@ -27,11 +27,20 @@ smplx     ``SMPLX_<GENDER>.npz``                      as smpl with 55 joints, po
 
 The kinematic trees are the ones in ``shared/docs/sources.md`` §6.1-6.3. ``SyntheticModel.arrays``
 holds dense float64 copies of everything written, for computing expected values in tests.
+
+``write_official_pickle`` writes the *original* SMPL / SMPL-H pickle layout instead: the arrays
+wrapped in objects that pickle exactly as ``chumpy.ch.Ch`` (and, optionally, the reorderings
+``chumpy.reordering.Select`` / ``transpose``) and a ``J_regressor`` that pickles as the old
+``scipy.sparse.csc.csc_matrix``, with the state layouts those classes pickle, written without
+chumpy (fake modules sit in ``sys.modules`` only while pickling).
 """
 
 from __future__ import annotations
 
+import contextlib
 import pickle
+import sys
+import types
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -178,4 +187,162 @@ def write_synthetic_model(folder, model_type: str = "smpl", gender: str = "neutr
         np.savez(path, **data)
     else:
         raise ValueError(f"unknown format {fmt!r}")
+    return SyntheticModel(path=path, model_type=model_type, arrays=arrays)
+
+
+# -- the original (chumpy) pickle layout ------------------------------------------------------------
+
+
+def _chumpy_state(**terms) -> dict:
+    """A chumpy object's pickled state: its terms plus the bookkeeping ``Ch.__getstate__`` keeps."""
+    return {**terms, "_dirty_vars": set(terms), "_itr": None, "_depends_on_deps": {},
+            "_make_dense": False, "_make_sparse": False}
+
+
+def _named(cls, module: str, name: str):
+    cls.__module__, cls.__name__, cls.__qualname__ = module, name, name
+    return cls
+
+
+class FakeCh:
+    """Pickles as a leaf ``chumpy.ch.Ch``: state ``{'x': float64 array, ...}``."""
+
+    def __init__(self, x):
+        self.x = np.asarray(x, dtype=np.float64)
+
+    def __getstate__(self):
+        return _chumpy_state(x=self.x)
+
+
+class FakeSelect:
+    """Pickles as ``chumpy.reordering.Select``: ``a.ravel()[idxs].reshape(preferred_shape)``."""
+
+    def __init__(self, a, idxs, preferred_shape):
+        self.a, self.idxs, self.preferred_shape = a, np.asarray(idxs), tuple(preferred_shape)
+
+    def __getstate__(self):
+        return _chumpy_state(a=self.a, idxs=self.idxs, preferred_shape=self.preferred_shape)
+
+
+class FakeTranspose:
+    """Pickles as ``chumpy.reordering.transpose``: ``np.transpose(a, axes)``."""
+
+    def __init__(self, a, axes):
+        self.a, self.axes = a, tuple(axes)
+
+    def __getstate__(self):
+        return _chumpy_state(a=self.a, axes=self.axes)
+
+
+class FakeChAdd:
+    """Pickles as ``chumpy.ch_ops.add`` (a computed expression, ``a + b``)."""
+
+    def __init__(self, a, b):
+        self.a, self.b = a, b
+
+    def __getstate__(self):
+        return _chumpy_state(a=self.a, b=self.b)
+
+
+class FakeOldCsc:
+    """Pickles as the Python-2-era ``scipy.sparse.csc.csc_matrix`` (its ``__dict__`` state)."""
+
+    def __init__(self, dense):
+        import scipy.sparse
+
+        m = scipy.sparse.csc_matrix(np.asarray(dense))
+        self.state = {"_shape": m.shape, "maxprint": 50, "format": "csc", "data": m.data,
+                      "indices": m.indices, "indptr": m.indptr}
+
+    def __getstate__(self):
+        return self.state
+
+
+_named(FakeCh, "chumpy.ch", "Ch")
+_named(FakeSelect, "chumpy.reordering", "Select")
+_named(FakeTranspose, "chumpy.reordering", "transpose")
+_named(FakeChAdd, "chumpy.ch_ops", "add")
+_named(FakeOldCsc, "scipy.sparse.csc", "csc_matrix")
+_FAKE_CLASSES = (FakeCh, FakeSelect, FakeTranspose, FakeChAdd, FakeOldCsc)
+
+
+@contextlib.contextmanager
+def _fake_modules():
+    """Put the fake classes where pickle looks them up (``sys.modules``), then restore it."""
+    missing = object()
+    saved: dict[str, object] = {}
+    try:
+        for cls in _FAKE_CLASSES:
+            parts = cls.__module__.split(".")
+            for i in range(1, len(parts) + 1):
+                name = ".".join(parts[:i])
+                leaf = i == len(parts)
+                if name in saved or (not leaf and sys.modules.get(name) is not None):
+                    continue  # already faked, or a real parent package (scipy, scipy.sparse)
+                saved[name] = sys.modules.get(name, missing)
+                sys.modules[name] = types.ModuleType(name)
+            setattr(sys.modules[cls.__module__], cls.__name__, cls)
+        yield
+    finally:
+        for name, module in saved.items():
+            if module is missing:
+                sys.modules.pop(name, None)
+            else:
+                sys.modules[name] = module
+
+
+def official_pickle_bytes(data: dict, protocol: int = 2) -> bytes:
+    """``pickle.dumps(data)`` with the fake chumpy / old-scipy classes resolvable while pickling."""
+    with _fake_modules():
+        return pickle.dumps(data, protocol=protocol)
+
+
+def write_official_pickle(folder, model_type: str = "smpl", gender: str = "neutral", seed: int = 0,
+                          reorderings: bool = False, extra: dict | None = None,
+                          protocol: int = 2) -> SyntheticModel:
+    """Write ``<TYPE>_<GENDER>.pkl`` in the layout of the original SMPL / SMPL-H downloads.
+
+    ``v_template``, ``shapedirs``, ``posedirs`` and ``weights`` are chumpy ``Ch`` arrays,
+    ``J_regressor`` and ``J_regressor_prior`` old-scipy CSC matrices; ``f``, ``kintree_table``,
+    ``J``, ``weights_prior``, ``vert_sym_idxs`` plain arrays, ``pose_training_info`` a dict,
+    ``bs_style``/``bs_type`` strings; SMPL-H adds the plain hand PCA arrays. ``reorderings=True``
+    stores ``posedirs`` as a ``Select`` and ``shapedirs`` as a ``transpose`` of ``Ch`` arrays.
+    ``extra`` adds or replaces entries. The arrays equal ``synthetic_model_arrays(model_type,
+    seed=seed)``, i.e. those of ``write_synthetic_model(..., fmt="npz", seed=seed)``.
+    """
+    if model_type not in ("smpl", "smplh"):
+        raise ValueError("the chumpy pickle layout exists for smpl and smplh")
+    arrays = synthetic_model_arrays(model_type, seed=seed)
+    n_verts = arrays["v_template"].shape[0]
+    data = {
+        "v_template": FakeCh(arrays["v_template"]),
+        "shapedirs": FakeCh(arrays["shapedirs"]),
+        "posedirs": FakeCh(arrays["posedirs"]),
+        "weights": FakeCh(arrays["weights"]),
+        "J_regressor": FakeOldCsc(arrays["J_regressor"]),
+        "J_regressor_prior": FakeOldCsc(arrays["J_regressor"]),
+        "f": arrays["f"],
+        "kintree_table": arrays["kintree_table"],
+        "J": arrays["J"],
+        "weights_prior": arrays["weights"].copy(),
+        "vert_sym_idxs": np.arange(n_verts, dtype=np.int64)[::-1].copy(),
+        "pose_training_info": {"nCameras": 4, "nSubjects": 2, "data_root": "/is/ps/shared"},
+        "bs_style": "lbs",
+        "bs_type": "lrotmin",
+    }
+    for key, value in arrays.items():
+        if key.startswith("hands_"):
+            data[key] = value
+    if reorderings:
+        posedirs = arrays["posedirs"]
+        order = np.random.default_rng(seed + 1).permutation(posedirs.size)
+        shuffled = np.empty(posedirs.size)
+        shuffled[order] = posedirs.ravel()  # so that shuffled[order] == posedirs.ravel()
+        data["posedirs"] = FakeSelect(FakeCh(shuffled), order, posedirs.shape)
+        data["shapedirs"] = FakeTranspose(FakeCh(arrays["shapedirs"].transpose(2, 0, 1)), (1, 2, 0))
+    data.update(extra or {})
+    prefix = {"smpl": "SMPL", "smplh": "SMPLH"}[model_type]
+    path = Path(folder) / f"{prefix}_{gender.upper()}.pkl"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(official_pickle_bytes(data, protocol))
     return SyntheticModel(path=path, model_type=model_type, arrays=arrays)

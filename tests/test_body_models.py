@@ -284,15 +284,6 @@ def test_malformed_model_files_name_file_and_key(tmp_path):
 
 
 @needs_smplx
-def test_chumpy_pickle_says_how_to_fix_it(tmp_path):
-    # The original SMPL / SMPL-H pickles reference chumpy classes; this one does only that.
-    path = tmp_path / "SMPL_NEUTRAL.pkl"
-    path.write_bytes(b"\x80\x02cchumpy.ch\nCh\nq\x00.")
-    with pytest.raises(BodyModelError, match=r"SMPL_NEUTRAL\.pkl: the pickle contains chumpy objects"):
-        load_body_model(BodyModelConfig("smpl", path))
-
-
-@needs_smplx
 def test_amass_smplh_keeps_ten_betas_and_refuses_more(tmp_path):
     synth = write_synthetic_model(tmp_path, "smplh", layout="amass", gender="male")
     assert synth.arrays["shapedirs"].shape[-1] == 16
