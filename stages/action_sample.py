@@ -87,12 +87,33 @@ def _label_names(args: argparse.Namespace) -> dict[str, int]:
 
             names[class_name(int(meta["action"])).lower()] = int(meta["y"])
         space = meta.get("label_space")
-        if isinstance(space, dict):  # the Xpose DSAG layout: {"space": "coarse0" | "fine0" | ...}
-            space = {"coarse0": "humanact12_coarse", "fine0": "humanact12_fine"}.get(space.get("space"))
+        if isinstance(space, dict):  # the Xpose DSAG layout: {"dataset": "humanact12", "space": "coarse1", ...}
+            from stages.xpose.selection import clip_label_space
+
+            space = clip_label_space(space)
         for label in meta.get("labels") or []:
             if label.get("space") == space:
                 names[str(label["name"]).lower()] = int(meta["y"])
     return names
+
+
+def _dsag_label_space(args: argparse.Namespace, path: Path) -> dict | None:
+    """The label space a DSAG model was trained in: the checkpoint's (``motionpipe train dsag``
+    stores it), else that of the training view's samples (a workspace stage's record)."""
+    import json
+
+    from stages.training.dsag import load_dsag_checkpoint
+
+    stored = load_dsag_checkpoint(path).get("label_space")
+    if stored is not None:
+        return json.loads(stored) if isinstance(stored, str) else stored
+    view = None if args.checkpoint else _VIEW_OF_STAGE.get(args.stage or _DEFAULT_STAGE["dsag"])
+    if view is None:
+        return None
+    from pipeline.workspace import Workspace
+
+    samples = Workspace.open(args.workspace).read_outputs(f"{view}_samples")
+    return next((samples[c]["meta"].get("label_space") for c in samples), None)
 
 
 def resolve_action(args: argparse.Namespace) -> int:
@@ -125,9 +146,10 @@ def cmd_sample_action(args: argparse.Namespace) -> int:
                                                 seed=args.seed, num=1, with_joints=True)
                 arrays = {"joints": joints[0], "actor": outputs[0]}
             else:
-                from stages.training.dsag import sample_dsag
+                from stages.training.dsag import class_index, sample_dsag
 
-                out = sample_dsag(path, args.action, persons=args.persons, seed=args.seed, num=1)
+                index = class_index(args.action, _dsag_label_space(args, path))  # ntu1 / coarse1: id - 1
+                out = sample_dsag(path, index, persons=args.persons, seed=args.seed, num=1)
                 n = int(np.asarray(out["length"]).reshape(-1)[0])
                 arrays = {"joints": np.asarray(out["joints"])[0][:n], "rot6d": np.asarray(out["rot6d"])[0][:n],
                           "root": np.asarray(out["root"])[0][:n]}

@@ -87,14 +87,30 @@ def _export_dsag_h5(ws, args: argparse.Namespace) -> int:
     except (FileExistsError, ValueError) as exc:
         raise InputError(str(exc)) from None
     print(f"{args.out}: train={summary['train']} test={summary['test']} keys={summary['keys']}")
+    if summary.get("warning"):
+        print(f"warning: {summary['warning']}")
     return 0
 
 
+def export_views(layout: str) -> list[str]:
+    """The views ``export <layout>`` can write: every view for shards; for actor-pkl those with
+    ``poses`` and ``joints3d`` (dags/views.py)."""
+    from dags.views import VIEWS
+
+    return sorted(name for name, view in VIEWS.items()
+                  if layout == "shards" or {"poses", "joints3d"} <= set(view.tensors))
+
+
 def _export_view(ws, args: argparse.Namespace) -> int:
+    from dags.views import VIEW_DAGS
     from stages.export.shard_set import export_actor_pickle, export_shards
 
+    valid = export_views(args.layout)
     if not args.view:
-        raise InputError(f"export {args.layout}: --view is required (hml263, actor, dsag, dsag_ha12)")
+        raise InputError(f"export {args.layout}: --view is required ({', '.join(valid)})")
+    if args.view not in valid:
+        raise InputError(f"export {args.layout}: --view {args.view!r} is not a view it can write "
+                         f"(valid: {', '.join(valid)})")
     try:
         if args.layout == "shards":
             summary = export_shards(ws, args.view, Path(args.out), overwrite=args.overwrite)
@@ -102,7 +118,7 @@ def _export_view(ws, args: argparse.Namespace) -> int:
                                               for s, n in sorted(summary["samples"].items())))
         else:
             summary = export_actor_pickle(ws, args.view, Path(args.out), split=args.split, source=args.source,
-                                          overwrite=args.overwrite)
+                                          overwrite=args.overwrite, dag=VIEW_DAGS.get(args.view))
             print(f"{args.out}: {summary['clips']} clips")
     except (FileExistsError, ValueError) as exc:
         raise InputError(str(exc)) from None
@@ -140,9 +156,12 @@ def register(sub: Any) -> None:
                         "h5 file; shards: a view's tar shards + shards.json; actor-pkl: ACTOR's pickle of a view")
     p.add_argument("--out", required=True, metavar="DIR_OR_FILE")
     p.add_argument("--dag", choices=["ntu_xpose", "humanact12_xpose"], help="dsag-h5: which Xpose DAG (default ntu_xpose)")
-    p.add_argument("--view", help="shards, actor-pkl: the dataset view (dags/views.py: hml263, actor, dsag, dsag_ha12)")
+    p.add_argument("--view", help="shards: the dataset view (dags/views.py: hml263, actor, actor_humanact12, "
+                                  "actor_uestc, actor_babel, dsag, dsag_ha12, t2m_codes); actor-pkl: an actor view "
+                                  "(actor, actor_humanact12, actor_uestc, actor_babel)")
     p.add_argument("--split", help="actor-pkl: one split only")
-    p.add_argument("--source", help="actor-pkl: one source only (e.g. humanact12)")
+    p.add_argument("--source", help="actor-pkl: the one dataset to write, required when the view holds several "
+                                    "(--view actor: humanact12_actor or uestc)")
     p.add_argument("--overwrite", action="store_true", help="replace a previous export in DIR")
     p.set_defaults(func=cmd_export)
 

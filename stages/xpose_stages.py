@@ -84,7 +84,8 @@ class SequenceParams:
     views: tuple[str, ...] = FRONT_VIEWS
     stride: int = 4  # frame-id step of the ExPose frames (the extraction stride)
     length: int = 64  # crop / pad to the model length (DSAG 64; the release's step 1 used 75)
-    label_space: Literal["position0", "ntu1", "ntu0"] = "position0"
+    # ntu1: NTU ids (1-based), what DSAG's pose.py reads; position0 / ntu0: see stages/xpose/selection.py
+    label_space: Literal["ntu1", "position0", "ntu0"] = "ntu1"
     pairing: Literal["position", "facing"] = "position"
     # "auto": per frame for ExPose's per-detection npz files (their slot order is the detector's
     # score order, a new one every frame), once per sequence for the h5 layout (tracked slots).
@@ -214,7 +215,8 @@ def ntu_sequence(expose: dict, kinect: dict | None, model: dict, params: Sequenc
 class HumanAct12SequenceParams:
     stride: int = 4  # frame-id step of the ExPose frames (the extraction stride, as for NTU)
     length: int = 64
-    label_space: Literal["coarse0", "fine0"] = "coarse0"
+    # coarse1: coarse codes 1..12, what DSAG's loader reads; coarse0: ACTOR's 0..11; fine1 / fine0: the 34 fine codes
+    label_space: Literal["coarse1", "coarse0", "fine1", "fine0"] = "coarse1"
 
 
 def humanact12_sequence(expose: dict, joints: dict | None, model: dict, params: HumanAct12SequenceParams,
@@ -222,7 +224,7 @@ def humanact12_sequence(expose: dict, joints: dict | None, model: dict, params: 
     """One HumanAct12 clip: one person, root from the HumanAct12 joints (SMPL joint 0)."""
     from schemas.clip import ClipRecord
     from stages.readers.expose import ExposeSample
-    from stages.xpose import layout, trajectory
+    from stages.xpose import layout, selection, trajectory
 
     sample = ExposeSample.from_record(expose)
     _check_sample(sample, clip_id, params.stride)
@@ -243,24 +245,11 @@ def humanact12_sequence(expose: dict, joints: dict | None, model: dict, params: 
     wrists[:, 0] = np.asarray(traj["wrists"]).reshape(len(ids), 2, 3)
     # HumanAct12 has no official split (Mathux/ACTOR#11; models_dsag_umcvae.md §7): all train.
     meta = {"sample": clip_id, "dataset": "humanact12", "split": "train", "labels": clip.labels,
-            "label": _humanact12_label(clip, params.label_space), "label_space": {
-                "dataset": "humanact12", "space": params.label_space}, "frame": "expose_camera",
+            "label": selection.humanact12_label(clip.labels, params.label_space, clip_id),
+            "label_space": selection.humanact12_label_space_record(params.label_space), "frame": "expose_camera",
             "stride": params.stride, "rest": rest_note, "two_person": False, "persons": 1,
             "expose_layout": sample.layout, "sources": sample.source_files}
     return {clip_id: _finish_sequence(sample.rotations, present, root, wrists, rest, ids, params.length, meta)}
-
-
-def _humanact12_label(clip, space: str) -> int:
-    """``coarse0``: the 12 coarse classes, 0-based; ``fine0``: the 34 fine codes in sorted order,
-    0-based (``stages.readers.humanact12``)."""
-    from stages.readers.humanact12 import COARSE_SPACE, FINE_SPACE
-
-    want = COARSE_SPACE if space == "coarse0" else FINE_SPACE
-    for lab in clip.labels:
-        if lab["space"] == want:
-            return int(lab["id"])
-    raise ValueError(f"{clip.clip_id}: no {space} HumanAct12 label in the clip record "
-                     f"(labels: {[lab['space'] for lab in clip.labels]})")
 
 
 # -- smoothing, finger axes, refinement, layouts, report ---------------------------------------
@@ -422,13 +411,19 @@ def dsag_layout(sequence: dict) -> dict:
 
 
 def actor_layout(sequence: dict) -> dict:
-    """ACTOR's pickle entry for person 1: ``poses`` axis-angle, ``joints3D``, label ``y``."""
+    """ACTOR's pickle entry for person 1: ``poses`` axis-angle, ``joints3D``, label ``y`` as ACTOR
+    reads it, a 0-based class index (a 1-based ``ntu1`` / ``coarse1`` label is shifted and its space
+    renamed ``ntu0`` / ``coarse0``)."""
     from stages.xpose.layout import actor_arrays
+    from stages.xpose.selection import first_class_id, zero_based_space
 
     n = int(sequence["meta"]["frames"])
     arrays = actor_arrays(sequence["rotations"], sequence["valid"], sequence["rest"].astype(np.float64),
                           sequence["root"], n)
-    return {**arrays, "meta": {"y": sequence["meta"]["label"], "label_space": sequence["meta"]["label_space"],
+    space = dict(sequence["meta"]["label_space"])
+    y = int(sequence["meta"]["label"]) - first_class_id(space.get("space"))
+    space.update(space=zero_based_space(space["space"]), first_id=0)
+    return {**arrays, "meta": {"y": y, "label_space": space,
                                "sample": sequence["meta"]["sample"], "split": sequence["meta"]["split"],
                                "translation": "relative to frame 0", "rotations": "axis-angle, dsag52 order"}}
 

@@ -201,8 +201,14 @@ def test_eval_dsag_stage_on_ntu_xpose(tmp_path_factory):
     rows = m["length_analysis"]["classes"]
     assert rows and all(1 <= r["generated_mean"] <= 64 and r["real_mean"] >= 1 for r in rows)
     assert set(m["protocol"]["two_person_classes"]) <= {r["class_id"] for r in rows}
-    skipped = Workspace.open(root).read_outputs("eval_dsag_humanact12")["*"]["metrics"]
-    assert "dsag_humanact12" in skipped["skipped"]
+    # HumanAct12-Xpose is not configured: its eval stage has nothing to do (no record, no failure)
+    assert dict(Workspace.open(root).read_outputs("eval_dsag_humanact12")) == {}
+    manifest = Workspace.open(root).manifest(readonly=True)
+    try:
+        assert manifest.stage_notes()["eval_dsag_humanact12"] == \
+            "nothing to do (source expose_humanact12 not configured)"
+    finally:
+        manifest.close()
 
 
 def test_generation_seeds_differ_per_class_and_repetition():

@@ -112,12 +112,14 @@ def test_dsag_and_actor_layouts(built):
     clip = sorted(dsag)[0]
     d = dsag[clip]
     assert d["x"].shape == (64, 2, 52, 3) and d["rot6d"].shape == (64, 2, 52, 6)
-    assert d["meta"]["rot6d"] == "interleaved_columns" and d["meta"]["label_space"]["space"] == "position0"
+    assert d["meta"]["rot6d"] == "interleaved_columns" and d["meta"]["label_space"]["space"] == "ntu1"
+    assert d["meta"]["label"] == d["meta"]["action"]  # the NTU id, 1-based, as DSAG's pose.py reads it
     assert d["meta"]["split"] in ("train", "test") and d["meta"]["frame"] == "kinect_camera"
     n = d["meta"]["frames"]
     assert d["mask"][:n, 0].all() and not d["mask"][n:].any()
     a = actor[clip]
     assert a["poses"].shape == (n, 156) and np.allclose(a["joints3D"][0, 0] - d["x"][0, 0, 0], 0, atol=1e-4)
+    assert a["meta"]["y"] == d["meta"]["action"] - 1 and a["meta"]["label_space"]["space"] == "ntu0"  # ACTOR: 0-based
 
 
 def test_report_logs_the_pairing_agreement(built):
@@ -168,7 +170,7 @@ def test_dsag_h5_has_the_keys_pose_py_reads(built, tmp_path):
             assert f[f"{prefix}pose"].shape[1:] == (64, 2, 52, 3, 3)
             assert f[f"{prefix}mean_pose"].shape[1:] == (2, 52, 3)
         assert f["x"].shape[0] > 0 and f["test_x"].shape[0] > 0  # synthetic S002 trains, S001 tests
-        assert "position0" in f.attrs["label_space"]
+        assert json.loads(f.attrs["label_space"])["space"] == "ntu1"
     assert n == len(Workspace.open(ws).read_outputs("ntu_xpose_dsag"))
     again = mp("-C", str(ws), "export", "dsag-h5", "--out", str(tmp_path / "x.h5"), check=False)
     assert again.returncode != 0 and "--overwrite" in again.stdout + again.stderr
@@ -214,9 +216,9 @@ def test_humanact12_xpose_dag(raw, tmp_path):
     assert len(dsag) >= 1
     d = dsag[sorted(dsag)[0]]
     assert not d["mask"][:, 1].any() and d["meta"]["dataset"] == "humanact12"
-    assert d["meta"]["label_space"]["space"] == "coarse0"
+    assert d["meta"]["label_space"]["space"] == "coarse1"
     coarse = next(lab for lab in d["meta"]["labels"] if lab["space"] == "humanact12_coarse")
-    assert d["meta"]["label"] == coarse["id"] and 0 <= d["meta"]["label"] < 12
+    assert d["meta"]["label"] == coarse["id"] + 1 and 1 <= d["meta"]["label"] <= 12  # 1-based for DSAG's loader
     again = workspace(raw, tmp_path / "ha12_again", HA12_TOML)
     mp("-C", str(again), "run")
     for stage in ("ha12_xpose_sequence", "ha12_xpose_refined", "ha12_xpose_dsag", "ha12_xpose_actor"):

@@ -109,7 +109,7 @@ def train_recognizer(clips: list[np.ndarray], labels: Any, num_classes: int, par
 # -- the DAG stage -------------------------------------------------------------------------------
 
 def _class_index(meta: dict) -> int:
-    from stages.training.dsag import class_index  # ``ntu1`` labels are 1-based
+    from stages.training.dsag import class_index  # ``ntu1`` / ``coarse1`` labels are 1-based
 
     space = meta.get("label_space")
     return class_index(meta["y"], space) if isinstance(space, dict) else int(meta["y"])
@@ -133,7 +133,9 @@ def _class_name(meta: dict) -> str | None:
             from stages.readers.ntu_naming import class_name
 
             return class_name(int(meta["action"]))
-        space = {"coarse0": "humanact12_coarse", "fine0": "humanact12_fine"}.get(space.get("space"))
+        from stages.xpose.selection import clip_label_space
+
+        space = clip_label_space(space)  # HumanAct12-Xpose: the clip label its y counts in
     return next((str(lab["name"]) for lab in meta.get("labels") or [] if lab.get("space") == space), None)
 
 

@@ -7,6 +7,10 @@ Keys as DSAG's ``pose.py`` reads them (models_dsag_umcvae.md §2.1): ``x`` (N,T,
 ``NTU-X-Global-2-Persons.h5``). File attributes record the label space, the 6D convention and the
 frame. Samples in sorted clip order; no timestamps (``track_times=False``), so the same outputs
 give the same bytes.
+
+``y`` is in the DAG's ``label_space``; the defaults (``ntu1``, HumanAct12 ``coarse1``) are 1-based
+because ``pose.py`` subtracts 1 before indexing its class names. A 0-based space is written as asked,
+with a warning (:func:`dsag_label_warning`).
 """
 
 from __future__ import annotations
@@ -58,7 +62,21 @@ def write_dsag_h5(path: Path, outputs: Mapping[str, dict[str, Any]], overwrite: 
         for key in sorted(attrs):
             f.attrs[key] = attrs[key]
     os.replace(tmp, path)
-    return {"train": len(train), "test": len(test), "keys": len(arrays), "path": str(path)}
+    return {"train": len(train), "test": len(test), "keys": len(arrays), "path": str(path),
+            "warning": dsag_label_warning(json.loads(spaces[0]))}
+
+
+def dsag_label_warning(label_space: dict[str, Any]) -> str | None:
+    """Why DSAG's released ``pose.py`` would misread ``y`` in ``label_space`` (it subtracts 1), or None."""
+    from stages.xpose.selection import first_class_id
+
+    space = label_space.get("space")
+    if first_class_id(space) == 1:
+        return None
+    stage = "ntu_xpose_sequence" if label_space.get("dataset", "ntu") == "ntu" else "ha12_xpose_sequence"
+    default = "ntu1" if stage == "ntu_xpose_sequence" else "coarse1"
+    return (f"y is 0-based (label space {space!r}); DSAG's released pose.py subtracts 1 from y, so it would "
+            f"read every class one lower (class 0 as -1); for it, set [params.{stage}] label_space = {default!r}")
 
 
 def dsag_outputs(ws: Any, dag: str) -> Mapping[str, dict[str, Any]]:

@@ -80,9 +80,11 @@ def kl_weight(step: int, steps_per_epoch: int, mode: str, stop: float = 0.1, cyc
 # -- labels, masks, losses ----------------------------------------------------------------------------
 
 def class_index(y: int, label_space: dict | None) -> int:
-    """The model's 0-based class index of a label (``ntu1`` labels are 1-based)."""
-    space = (label_space or {}).get("space")
-    return int(y) - 1 if space == "ntu1" else int(y)
+    """The model's 0-based class index of a label (``ntu1``, ``coarse1``, ``fine1`` labels are
+    1-based, as DSAG's ``pose.py`` reads them; stages/xpose/selection.py)."""
+    from stages.xpose.selection import first_class_id
+
+    return int(y) - first_class_id((label_space or {}).get("space"))
 
 
 def leg_class_indices(label_space: dict | None) -> tuple[int, ...]:

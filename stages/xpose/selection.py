@@ -8,6 +8,14 @@ Class lists (NTU action ids, 1-based; models_dsag_umcvae.md §1.1, §8 item 5):
   :data:`CONTACT_CLASSES`. That list is ours [I]: the mutual classes whose names (NTU README) say
   the two bodies touch, directly or by handing an object over.
 * ``all``: the 120 classes.
+
+Label spaces of ``y`` (``label_space``), each for the reader that uses it as it is:
+
+* ``ntu1`` (default): the NTU action id, 1-based. DSAG's released ``pose.py`` subtracts 1 and
+  indexes its 120 NTU class names (models_dsag_umcvae.md §2.1), so this is the space it trains on.
+* ``position0``: the index in the class list (0..93 for ``released94``), what the release's step 1
+  writes; for a reader that uses ``y`` as a 0-based index into that list (a 94-class model).
+* ``ntu0``: the NTU id minus 1; for a reader that uses ``y`` as a 0-based index into the 120 classes.
 """
 
 from __future__ import annotations
@@ -52,23 +60,76 @@ def keep_reason(name: str, classes: str, views: list[str] | tuple[str, ...]) -> 
     return None
 
 
+NTU_LABEL_SPACES = ("ntu1", "position0", "ntu0")
+HUMANACT12_LABEL_SPACES = ("coarse1", "coarse0", "fine1", "fine0")
+ONE_BASED_SPACES = frozenset({"ntu1", "coarse1", "fine1"})
+_ZERO_BASED = {"ntu1": "ntu0", "coarse1": "coarse0", "fine1": "fine0"}
+
+
+def first_class_id(space: str | None) -> int:
+    """The ``y`` of a space's first class: 1 for the 1-based spaces (``ntu1``, ``coarse1``,
+    ``fine1``), else 0. ``y - first_class_id(space)`` is the 0-based class index."""
+    return 1 if space in ONE_BASED_SPACES else 0
+
+
+def zero_based_space(space: str) -> str:
+    """The 0-based space that counts the same classes (``ntu1`` -> ``ntu0``; 0-based ones unchanged)."""
+    return _ZERO_BASED.get(space, space)
+
+
 def label_of(action: int, classes: str, space: str) -> int:
-    """``position0``: index in the class list (the released 0..93); ``ntu1``: the NTU id (1-based,
-    what DSAG's ``pose.py`` expects); ``ntu0``: the NTU id minus 1."""
+    """``ntu1``: the NTU id (1-based, what DSAG's ``pose.py`` reads); ``position0``: index in the
+    class list (the release's step-1 0..93); ``ntu0``: the NTU id minus 1."""
     if space == "position0":
         return CLASS_LISTS[classes].index(action)
     if space == "ntu1":
         return int(action)
     if space == "ntu0":
         return int(action) - 1
-    raise ValueError(f"unknown label space {space!r} (position0, ntu1, ntu0)")
+    raise ValueError(f"unknown NTU label space {space!r} ({', '.join(NTU_LABEL_SPACES)})")
 
 
 def label_space_record(classes: str, space: str, dataset: str = "ntu") -> dict[str, Any]:
-    """What the output metadata says about the labels."""
+    """What the output metadata says about the labels (``first_id``: the ``y`` of class 0)."""
     ids = CLASS_LISTS[classes] if dataset == "ntu" else None
-    return {"dataset": dataset, "class_list": classes, "space": space,
+    return {"dataset": dataset, "class_list": classes, "space": space, "first_id": first_class_id(space),
             "num_classes": len(ids) if ids and space == "position0" else (120 if dataset == "ntu" else None)}
+
+
+def humanact12_label(labels: list[dict[str, Any]], space: str, clip_id: str) -> int:
+    """A HumanAct12 clip's ``y`` in ``space``: ``coarse1`` (default; the action code's first two
+    digits, 1..12, for DSAG's loader, which subtracts 1), ``coarse0`` (0..11, ACTOR's and
+    Action2Motion's ``y``), ``fine1`` / ``fine0`` (the 34 fine codes in sorted order, 1- / 0-based)."""
+    from stages.readers.humanact12 import COARSE_SPACE, FINE_SPACE
+
+    if space not in HUMANACT12_LABEL_SPACES:
+        raise ValueError(f"unknown HumanAct12 label space {space!r} ({', '.join(HUMANACT12_LABEL_SPACES)})")
+    want = COARSE_SPACE if space.startswith("coarse") else FINE_SPACE
+    for lab in labels:
+        if lab["space"] == want:
+            return int(lab["id"]) + first_class_id(space)
+    raise ValueError(f"{clip_id}: no {want} label in the clip record (labels: {[lab['space'] for lab in labels]})")
+
+
+def _humanact12_clip_space(space: str) -> str | None:
+    from stages.readers.humanact12 import COARSE_SPACE, FINE_SPACE
+
+    return COARSE_SPACE if space.startswith("coarse") else FINE_SPACE if space.startswith("fine") else None
+
+
+def clip_label_space(record: dict[str, Any] | None) -> str | None:
+    """The clip records' label space that a HumanAct12-Xpose ``label_space`` record counts in
+    (``humanact12_coarse`` / ``humanact12_fine``); None for NTU (its names come from the action id)."""
+    record = record or {}
+    if record.get("dataset") != "humanact12":
+        return None
+    return record.get("clip_space") or _humanact12_clip_space(str(record.get("space", "")))
+
+
+def humanact12_label_space_record(space: str) -> dict[str, Any]:
+    """The metadata of HumanAct12-Xpose labels; ``clip_space``: the clip records' label space."""
+    return {"dataset": "humanact12", "space": space, "first_id": first_class_id(space),
+            "clip_space": _humanact12_clip_space(space)}
 
 
 def cross_setup_split(name: str) -> str:
