@@ -88,6 +88,17 @@ class Workspace:
             manifest.close()
         return StageOutputs(stage, digests, self.blobs)
 
+    def stage_note(self, stage: str) -> str:
+        """The note the last run left on ``stage`` ("nothing to do (source x not configured)"), or "".
+        Commands that find a stage without outputs say this instead of "run it first"."""
+        if not self.manifest_path.exists():
+            return ""
+        manifest = self.manifest(readonly=True)
+        try:
+            return manifest.stage_notes().get(stage, "")
+        finally:
+            manifest.close()
+
     def import_paths(self) -> list[str]:
         paths = [str(p) for p in self.config.python_path]
         for entry in reversed(paths):

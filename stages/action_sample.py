@@ -30,8 +30,12 @@ def _checkpoint(args: argparse.Namespace, tmp: Path) -> Path:
     from pipeline.workspace import Workspace
 
     stage = args.stage or _DEFAULT_STAGE[args.model]
-    outputs = Workspace.open(args.workspace).read_outputs(stage)
+    ws = Workspace.open(args.workspace)
+    outputs = ws.read_outputs(stage)
     if "*" not in outputs:
+        note = ws.stage_note(stage)
+        if note:
+            raise InputError(f"stage {stage!r} trained nothing: {note}")
         raise InputError(f"no trained model in stage {stage!r} of this workspace: run its DAG first "
                          f"(or pass --checkpoint)")
     record = outputs["*"]

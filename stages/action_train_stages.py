@@ -17,8 +17,9 @@ from stages.train_stages import train_on_view
 
 
 def _untrained(shard_set: dict, kind: str) -> dict | None:
-    """A placeholder record (and a notice) when the view has no training samples: a DAG whose
-    optional dataset is not configured still runs; sampling from it names the reason."""
+    """A placeholder record (and a notice) when the view has samples but none in its training
+    split; sampling from it names the reason. (A view whose dataset is not configured never gets
+    here: its stages have nothing to do.)"""
     samples = shard_set["*"]["manifest"].get("samples", {})
     if samples.get("train"):
         return None

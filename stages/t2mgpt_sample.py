@@ -47,6 +47,9 @@ def _from_workspace(args: argparse.Namespace):
     vq_out, gpt_out = ws.read_outputs("t2mgpt_vq"), ws.read_outputs("t2mgpt_gpt")
     sets = ws.read_outputs("hml263_shard_set")
     if "*" not in vq_out or "*" not in gpt_out or "*" not in sets:
+        note = ws.stage_note("t2mgpt_gpt")
+        if note:
+            raise InputError(f"no trained T2M-GPT in this workspace: t2mgpt_gpt had {note}")
         raise InputError("no trained T2M-GPT in this workspace: run the train_t2mgpt DAG first "
                          "(or pass --vq, --gpt and --stats)")
     vq = vq_model(vq_out["*"])

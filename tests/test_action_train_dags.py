@@ -13,8 +13,6 @@ UMCVAE_TOML = """[run]
 dag = "train_umcvae"
 [executor]
 kind = "serial"
-[sources.ntu]
-path = "raw/none"
 [sources.humanact12]
 path = "raw/humanact12"
 [sources.humanact12_actor]
@@ -62,18 +60,18 @@ def test_train_umcvae_dag_keeps_the_film_bank_and_samples(tmp_path: Path):
     from stages.train_stages import record_extras
 
     mp("synth", "--out", str(tmp_path / "raw"), "--sources", "humanact12", "uestc", "--clips", "8", "--seed", "2")
-    (tmp_path / "raw" / "none").mkdir()
     (tmp_path / "pipeline.toml").write_text(UMCVAE_TOML)
     mp("-C", str(tmp_path), "run")
     record = Workspace.open(tmp_path).read_outputs("umcvae_humanact12")["*"]
     bank = record_extras(record)["bank"]
     assert record["meta"]["kind"] == "umcvae" and bank["gamma"].shape[0] == len(bank["keys"]) > 0
     assert "no-op" in mp("-C", str(tmp_path), "run").stdout
-    babel = Workspace.open(tmp_path).read_outputs("umcvae_babel")["*"]  # BABEL not configured: skipped
-    assert "no training samples" in babel["meta"]["skipped"]
+    assert dict(Workspace.open(tmp_path).read_outputs("umcvae_babel")) == {}  # BABEL not configured
     refused = mp("-C", str(tmp_path), "sample", "umcvae", "--stage", "umcvae_babel", "--action", "0",
                  "-o", str(tmp_path / "b.npy"), check=False)
-    assert refused.returncode != 0 and "trained nothing" in refused.stderr
+    assert refused.returncode != 0
+    assert ("stage 'umcvae_babel' trained nothing: nothing to do (sources amass, babel not configured)"
+            in refused.stderr)
     label = int(bank["labels"][0])
     out = tmp_path / "s.npy"
     mp("-C", str(tmp_path), "sample", "umcvae", "--action", str(label), "-o", str(out))
@@ -108,15 +106,12 @@ def test_train_dsag_dag_trains_on_ntu_xpose_and_samples_two_persons(tmp_path: Pa
 
 def test_babel_segments_view_trains_umcvae(tmp_path: Path):
     mp("synth", "--out", str(tmp_path / "raw"), "--sources", "amass", "babel", "--clips", "6", "--seed", "4")
-    (tmp_path / "raw" / "none").mkdir()
     toml = ["[run]", 'dag = "train_umcvae"', "[executor]", 'kind = "serial"']
-    for name, path in {"ntu": "none", "humanact12": "none", "humanact12_actor": "none", "uestc": "none",
-                       "uestc_names": "none", "uestc_frames": "none", "uestc_classes": "none", "amass": "amass",
-                       "babel": "babel/babel_v1.0_release", "babel_labels": "babel"}.items():
+    for name, path in {"amass": "amass", "babel": "babel/babel_v1.0_release", "babel_labels": "babel"}.items():
         toml += [f"[sources.{name}]", f'path = "raw/{path}"']
     toml += ["[params.umcvae_babel]", "max_steps = 5", "batch_size = 4", "[params.recognizer_babel]", "max_steps = 5"]
     (tmp_path / "pipeline.toml").write_text("\n".join(toml) + "\n")
-    mp("-C", str(tmp_path), "run", check=False)  # HumanAct12 / UESTC trainers are skipped (no files)
+    mp("-C", str(tmp_path), "run")  # HumanAct12 / UESTC are not configured: their trainers have nothing to do
     w = Workspace.open(tmp_path)
     samples = w.read_outputs("actor_babel_samples")
     assert samples and all(s["meta"]["label_space"].startswith("babel") for s in samples.values())

@@ -12,7 +12,7 @@ from conftest import motionpipe as mp
 
 from pipeline.workspace import Workspace
 
-SOURCES = {"ntu": "raw/none", "humanact12": "raw/humanact12", "humanact12_actor": "raw/HumanAct12Poses",
+SOURCES = {"humanact12": "raw/humanact12", "humanact12_actor": "raw/HumanAct12Poses",
            "uestc": "raw/uestc", "uestc_names": "raw/uestc", "uestc_frames": "raw/uestc", "uestc_classes": "raw/uestc"}
 
 
@@ -20,7 +20,6 @@ SOURCES = {"ntu": "raw/none", "humanact12": "raw/humanact12", "humanact12_actor"
 def ws(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("ws")
     mp("synth", "--out", str(root / "raw"), "--sources", "humanact12", "uestc", "--clips", "6", "--seed", "2")
-    (root / "raw" / "none").mkdir()
     toml = ["[run]", 'dag = "sources"', "[executor]", 'kind = "serial"']
     for name, path in SOURCES.items():
         toml += [f"[sources.{name}]", f'path = "{path}"']
@@ -75,7 +74,8 @@ def test_views_and_splits_that_cannot_be_written_name_the_ones_that_can(ws, tmp_
         assert f"--view {view!r} is not a view it can write (valid: actor, actor_babel, actor_humanact12, " \
                f"actor_uestc)" in done.stderr
     empty = _export(ws, tmp_path / "b.pkl", "--view", "actor_babel")  # BABEL is not configured here
-    assert empty.returncode != 0 and "run 'motionpipe run --dag sources' first" in empty.stderr
+    assert empty.returncode != 0
+    assert "actor_babel_samples had nothing to do (sources amass, babel not configured)" in empty.stderr
     split = _export(ws, tmp_path / "s.pkl", "--view", "actor", "--source", "uestc", "--split", "nope")
     assert split.returncode != 0
     assert "--split 'nope': view 'actor' has no such clips from source 'uestc'" in split.stderr

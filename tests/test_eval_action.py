@@ -16,20 +16,10 @@ UMCVAE_TOML = """[run]
 dag = "train_umcvae"
 [executor]
 kind = "serial"
-[sources.ntu]
-path = "raw/none"
 [sources.humanact12]
 path = "raw/humanact12"
 [sources.humanact12_actor]
 path = "raw/HumanAct12Poses"
-[sources.uestc]
-path = "raw/none"
-[sources.uestc_names]
-path = "raw/none"
-[sources.uestc_frames]
-path = "raw/none"
-[sources.uestc_classes]
-path = "raw/none"
 [params.umcvae_humanact12]
 max_steps = 10
 batch_size = 4
@@ -70,7 +60,6 @@ def build_workspace(root: Path, toml: str, synth: list[str]) -> Path:
         return root
     root.mkdir(parents=True, exist_ok=True)
     assert main(["synth", "--out", str(root / "raw"), *synth]) == 0
-    (root / "raw" / "none").mkdir(exist_ok=True)
     (root / "pipeline.toml").write_text(toml)
     assert main(["-C", str(root), "run"]) == 0
     done.write_text("ok")
@@ -157,12 +146,16 @@ def test_eval_stage_skips_placeholders_with_a_notice(umcvae_ws: Path, capsys):
     from pipeline import Notice
     from stages.evaluation.eval_stages import ActionEvalParams, evaluate_stage
 
+    from stages.action_train_stages import _untrained
+
     ws = Workspace.open(umcvae_ws)
-    babel = ws.read_outputs("eval_umcvae_babel")["*"]  # BABEL is not configured: nothing trained
-    assert "umcvae_babel" in babel["metrics"]["skipped"] and "nothing evaluated" in babel["metrics"]["skipped"]
-    assert babel["length_plot_png"].size == 0
+    assert dict(ws.read_outputs("eval_umcvae_babel")) == {}  # BABEL is not configured: nothing to do
+    assert ws.stage_note("eval_umcvae_babel") == "nothing to do (sources amass, babel not configured)"
     model = {"*": ws.read_outputs("umcvae_humanact12")["*"]}
-    placeholder = {"*": ws.read_outputs("recognizer_babel")["*"]}
+    test_only = {"*": {"manifest": {"samples": {"test": 3}, "dataset": {"view": "actor_babel"}}}}
+    with warnings.catch_warnings(record=True):  # a view with no training split: a placeholder
+        warnings.simplefilter("always")
+        placeholder = {"*": _untrained(test_only, "recognizer")}
     shard_set = {"*": ws.read_outputs("actor_humanact12_shard_set")["*"]}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

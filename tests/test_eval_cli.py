@@ -75,8 +75,8 @@ def test_eval_errors_name_the_stage_and_what_to_run(ws: Path, tmp_path: Path, ca
     assert _eval(ws, "umcvae_nope", "-o", out) == 2
     err = capsys.readouterr().err
     assert "'umcvae_nope'" in err and "motionpipe run --dag train_umcvae" in err
-    assert _eval(ws, "umcvae_babel", "-o", out) == 2
-    assert "trained nothing" in capsys.readouterr().err
+    assert _eval(ws, "umcvae_babel", "-o", out) == 2  # BABEL is not configured: the stage says why
+    assert "'umcvae_babel': nothing to do (sources amass, babel not configured)" in capsys.readouterr().err
     assert _eval(ws, "umcvae_humanact12", "--evaluator", "recognizer_missing", "-o", out) == 2
     assert "'recognizer_missing'" in capsys.readouterr().err
     assert _eval(ws, "umcvae_humanact12", "--dataset", "dsag", "--evaluator", "recognizer_humanact12", "-o", out) == 2

@@ -45,10 +45,13 @@ def _stage_record(args: argparse.Namespace, stage: str, what: str, hint: str, fi
     from pipeline.errors import MotionpipeError
 
     try:
-        outputs = _workspace(args).read_outputs(stage)
+        ws = _workspace(args)
+        outputs = ws.read_outputs(stage)
         record = outputs["*"] if "*" in outputs else None
     except MotionpipeError as exc:
         raise InputError(f"eval: {what} {stage!r}: {exc}") from None
+    if record is None and ws.stage_note(stage):
+        raise InputError(f"eval: {what} {stage!r}: {ws.stage_note(stage)}")
     if record is None:
         raise InputError(f"eval: {what} {stage!r}: {'no such file, and ' if file_too else ''}no output of a "
                          f"stage {stage!r} in this workspace ({hint})")

@@ -28,6 +28,9 @@ def export_shards(ws: Any, view: str, out: Path, overwrite: bool = False) -> dic
     shards = ws.read_outputs(f"{view}_shards")
     sets = ws.read_outputs(f"{view}_shard_set")
     if not shards or "*" not in sets:
+        note = ws.stage_note(f"{view}_shard_set")
+        if note:
+            raise ValueError(f"no shards of view {view!r} in this workspace: {view}_shard_set had {note}")
         raise ValueError(f"no shards of view {view!r} in this workspace: run its DAG first "
                          f"(stage {view}_shards has {len(shards)} outputs)")
     shard_set = sets["*"]
@@ -51,6 +54,9 @@ def export_actor_pickle(ws: Any, view: str, out: Path, split: str | None = None,
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
     samples = ws.read_outputs(f"{view}_samples")
+    if not samples and ws.stage_note(f"{view}_samples"):
+        raise ValueError(f"no samples of view {view!r} in this workspace: {view}_samples had "
+                         f"{ws.stage_note(f'{view}_samples')}")
     if not samples:
         hint = f"'motionpipe run --dag {dag}'" if dag else "its DAG"
         raise ValueError(f"no samples of view {view!r} in this workspace (stage {view}_samples is empty): "
