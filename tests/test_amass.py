@@ -4,7 +4,6 @@ joints from the default skeleton and from a (tiny synthetic) body model, the rea
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import zipfile
 from pathlib import Path
 
@@ -31,13 +30,12 @@ SAMPLES = SHARED / "samples" / "amass"
 WIDTH = {"smplh": 156, "smplx": 165}
 JOINTS = {"smplh": 52, "smplx": 55}
 TO_CANONICAL = np.array(FRAMES["z_up"])[:3, :3]
-needs_smplx = pytest.mark.skipif(importlib.util.find_spec("smplx") is None, reason="smplx is not installed")
 
 
 def _need(*paths: Path) -> None:
     for p in paths:
         if not p.exists():
-            pytest.skip(f"{p} is absent")
+            pytest.skip(f"{p} is absent (../shared)")
 
 
 def random_motion(layout: str, frames: int = 20, seed: int = 0) -> dict:
@@ -390,7 +388,6 @@ def test_default_rest_skeletons_for_smplh_and_smplx():
         default_rest_offsets("ntu25")
 
 
-@needs_smplx
 def test_joints_from_a_synthetic_smplh_model(tmp_path):
     write_synthetic_model(tmp_path / "models", "smplh", gender="male", layout="amass")
     model = load_body_model(BodyModelConfig("smplh", tmp_path / "models", gender="male", num_betas=10,
@@ -416,7 +413,6 @@ def test_joints_from_a_synthetic_smplh_model(tmp_path):
         read_amass_npz(tmp_path / "x_stageii.npz", body_model=model)
 
 
-@needs_smplx
 def test_joints_from_a_synthetic_smplx_model(tmp_path):
     write_synthetic_model(tmp_path / "models", "smplx", gender="neutral")
     model = load_body_model(BodyModelConfig("smplx", tmp_path / "models", num_betas=10, dtype="float64"))

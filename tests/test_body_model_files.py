@@ -3,7 +3,6 @@ anything, and the official chumpy pickle layout still loads (without chumpy)."""
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import pickle
 import sys
@@ -29,8 +28,6 @@ from stages.body_models import (
 )
 from stages.readers.safe_pickle import StandIn, UnsafePickleError, loads_pickle
 
-needs_smplx = pytest.mark.skipif(importlib.util.find_spec("smplx") is None,
-                                 reason="the smplx package is not installed")
 N_BODY = {"smpl": 23, "smplh": 21, "smplx": 21}
 
 
@@ -85,7 +82,6 @@ def test_payloads_run_under_plain_pickle_and_allow_pickle(tmp_path):
 # -- malicious files ------------------------------------------------------------------------------
 
 
-@needs_smplx
 @pytest.mark.parametrize("where", ["v_template", "unused_key", "inside_chumpy_state"])
 @pytest.mark.parametrize("protocol", [0, 2, 4])
 @pytest.mark.parametrize("model_type", ["smpl", "smplh", "smplx"])
@@ -110,7 +106,6 @@ def test_malicious_pkl_model_is_refused_and_does_not_run(tmp_path, model_type, p
     assert "exec'" in message and "refused" in message and "nothing in it was run" in message
 
 
-@needs_smplx
 @pytest.mark.parametrize("key", ["shapedirs", "J_regressor", "f"])
 @pytest.mark.parametrize("model_type", ["smpl", "smplh", "smplx"])
 def test_malicious_npz_model_is_refused_naming_file_and_key(tmp_path, model_type, key):
@@ -126,7 +121,6 @@ def test_malicious_npz_model_is_refused_naming_file_and_key(tmp_path, model_type
     assert f"model key {key!r} is a pickled object array; refused" in str(info.value)
 
 
-@needs_smplx
 def test_object_arrays_in_keys_smplx_does_not_use_are_never_read(tmp_path):
     """The official SMPL-X .npz pickles dicts in joint2num/part2num: those keys are skipped unread."""
     synth = write_synthetic_model(tmp_path / "a", "smplx")
@@ -154,7 +148,6 @@ def no_chumpy(monkeypatch):
         monkeypatch.setitem(sys.modules, name, None)
 
 
-@needs_smplx
 @pytest.mark.parametrize("reorderings", [False, True], ids=["ch", "ch-select-transpose"])
 @pytest.mark.parametrize("model_type", ["smpl", "smplh"])
 def test_official_chumpy_pickle_gives_the_npz_joints(tmp_path, model_type, reorderings, no_chumpy):
@@ -170,7 +163,6 @@ def test_official_chumpy_pickle_gives_the_npz_joints(tmp_path, model_type, reord
     np.testing.assert_allclose(got_rest, expected_rest, atol=1e-6)
 
 
-@needs_smplx
 def test_computed_chumpy_expression_is_an_error_only_where_smplx_needs_it(tmp_path, no_chumpy):
     arrays = synthetic_model_arrays("smpl")
     ignored = write_official_pickle(tmp_path / "a", "smpl",
@@ -185,7 +177,6 @@ def test_computed_chumpy_expression_is_an_error_only_where_smplx_needs_it(tmp_pa
     assert "chumpy.ch_ops.add" in message and "clean_ch.py" in message
 
 
-@needs_smplx
 def test_a_corrupt_sparse_regressor_names_the_key(tmp_path):
     csc = FakeOldCsc(synthetic_model_arrays("smpl")["J_regressor"])
     csc.state["indices"] = csc.state["indices"] + 1000
@@ -194,7 +185,6 @@ def test_a_corrupt_sparse_regressor_names_the_key(tmp_path):
         load_body_model(BodyModelConfig("smpl", bad.path))
 
 
-@needs_smplx
 def test_a_pickle_of_a_chumpy_object_alone_is_not_a_model(tmp_path):
     path = tmp_path / "SMPL_NEUTRAL.pkl"
     path.write_bytes(official_pickle_bytes(FakeCh(np.zeros(3))))
@@ -205,7 +195,6 @@ def test_a_pickle_of_a_chumpy_object_alone_is_not_a_model(tmp_path):
 # -- smplx itself never opens the user's file -----------------------------------------------------
 
 
-@needs_smplx
 @pytest.mark.parametrize("model_type,fmt", [("smpl", "pkl"), ("smpl", "npz"), ("smplh", "pkl"), ("smplh", "npz"),
                                             ("smplx", "npz"), ("smplx", "pkl")])
 def test_smplx_is_given_arrays_not_the_model_file(tmp_path, monkeypatch, model_type, fmt):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 
 import numpy as np
 import pytest
@@ -26,8 +25,6 @@ from stages.body_models import (
     rest_joints,
 )
 
-needs_smplx = pytest.mark.skipif(importlib.util.find_spec("smplx") is None,
-                                 reason="the smplx package is not installed")
 
 N_BODY = {"smpl": 23, "smplh": 21, "smplx": 21}
 N_JOINTS = {"smpl": 24, "smplh": 52, "smplx": 55}
@@ -75,7 +72,6 @@ def zero_pose(model_type, frames):
 # -- loading and shapes --------------------------------------------------------------------------
 
 
-@needs_smplx
 @pytest.mark.parametrize("model_type,writer", VARIANTS, ids=VARIANT_IDS)
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 def test_loader_returns_frames_joints_xyz(tmp_path, model_type, writer, dtype):
@@ -108,7 +104,6 @@ def test_kinematic_trees_match_the_reference_notes():
 # -- what the joints are -------------------------------------------------------------------------
 
 
-@needs_smplx
 @pytest.mark.parametrize("model_type,writer", VARIANTS, ids=VARIANT_IDS)
 def test_zero_pose_and_betas_give_regressed_template(tmp_path, model_type, writer):
     model, synth = load(tmp_path, model_type, **writer)
@@ -122,7 +117,6 @@ def test_zero_pose_and_betas_give_regressed_template(tmp_path, model_type, write
     np.testing.assert_allclose(moved, joints + shift[:, None, :], atol=1e-6)
 
 
-@needs_smplx
 @pytest.mark.parametrize("model_type,writer", VARIANTS, ids=VARIANT_IDS)
 def test_betas_move_joints_as_shapedirs_predict(tmp_path, model_type, writer):
     model, synth = load(tmp_path, model_type, **writer)
@@ -143,7 +137,6 @@ def test_betas_move_joints_as_shapedirs_predict(tmp_path, model_type, writer):
     np.testing.assert_allclose(short[0], reg @ (tmpl + dirs[:, :, :4] @ betas[:4]), atol=1e-5)
 
 
-@needs_smplx
 @pytest.mark.parametrize("model_type", ["smpl", "smplh", "smplx"])
 def test_global_orient_rotates_about_the_pelvis(tmp_path, model_type):
     model, _ = load(tmp_path, model_type)
@@ -156,7 +149,6 @@ def test_global_orient_rotates_about_the_pelvis(tmp_path, model_type):
     np.testing.assert_allclose(joints, expected, atol=1e-5)
 
 
-@needs_smplx
 @pytest.mark.parametrize("model_type", ["smpl", "smplh", "smplx"])
 def test_a_knee_rotation_moves_only_the_shin_and_foot(tmp_path, model_type):
     model, _ = load(tmp_path, model_type)
@@ -174,7 +166,6 @@ def test_a_knee_rotation_moves_only_the_shin_and_foot(tmp_path, model_type):
                                (rest[sorted(moved)] - rest[knee]) @ rodrigues(aa).T + rest[knee], atol=1e-5)
 
 
-@needs_smplx
 @pytest.mark.parametrize("model_type,writer", [("smplh", {}), ("smplh", {"layout": "amass"}), ("smplx", {})],
                          ids=["smplh-pkl", "smplh-amass-npz", "smplx-npz"])
 def test_hand_pose_moves_only_that_finger(tmp_path, model_type, writer):
@@ -193,7 +184,6 @@ def test_hand_pose_moves_only_that_finger(tmp_path, model_type, writer):
     assert np.abs(joints[first_left + 2] - rest[first_left + 2]).max() > 1e-3
 
 
-@needs_smplx
 def test_hand_mean_is_added_unless_flat(tmp_path):
     synth = write_synthetic_model(tmp_path, "smplh")
     flat = load_body_model(BodyModelConfig("smplh", synth.path, flat_hand_mean=True))
@@ -204,7 +194,6 @@ def test_hand_mean_is_added_unless_flat(tmp_path):
     assert np.abs(a[0, 22:] - b[0, 22:]).max() > 1e-3  # fingers curled by the mean pose
 
 
-@needs_smplx
 def test_pose_blend_shapes_do_not_move_joints_and_chunking_is_invisible(tmp_path):
     synth = write_synthetic_model(tmp_path / "a", "smplx")
     arrays = dict(np.load(synth.path))
@@ -238,7 +227,6 @@ def test_pose_blend_shapes_do_not_move_joints_and_chunking_is_invisible(tmp_path
 # -- errors --------------------------------------------------------------------------------------
 
 
-@needs_smplx
 def test_missing_model_file_names_the_path(tmp_path):
     missing = tmp_path / "SMPLH_MALE.pkl"
     with pytest.raises(BodyModelFileNotFound, match="SMPLH_MALE.pkl"):
@@ -247,7 +235,6 @@ def test_missing_model_file_names_the_path(tmp_path):
         load_body_model(BodyModelConfig("smplx", tmp_path, gender="female"))
 
 
-@needs_smplx
 @pytest.mark.parametrize("model_type,writer", VARIANTS, ids=VARIANT_IDS)
 def test_truncated_model_file_is_a_clear_error(tmp_path, model_type, writer):
     synth = write_synthetic_model(tmp_path, model_type, **writer)
@@ -261,7 +248,6 @@ def test_truncated_model_file_is_a_clear_error(tmp_path, model_type, writer):
         load_body_model(BodyModelConfig(model_type, synth.path))
 
 
-@needs_smplx
 def test_malformed_model_files_name_file_and_key(tmp_path):
     smpl = write_synthetic_model(tmp_path / "a", "smpl", fmt="npz")
     with pytest.raises(BodyModelError, match=r"J_regressor.*\(24 joints; a smplh model has 52\)"):
@@ -283,7 +269,6 @@ def test_malformed_model_files_name_file_and_key(tmp_path):
         load_body_model(BodyModelConfig("smpl", other))
 
 
-@needs_smplx
 def test_amass_smplh_keeps_ten_betas_and_refuses_more(tmp_path):
     synth = write_synthetic_model(tmp_path, "smplh", layout="amass", gender="male")
     assert synth.arrays["shapedirs"].shape[-1] == 16
@@ -297,7 +282,6 @@ def test_amass_smplh_keeps_ten_betas_and_refuses_more(tmp_path):
         joints_from_pose(model, go, body, np.zeros(16))
 
 
-@needs_smplx
 def test_inputs_that_do_not_fit_the_model_are_refused(tmp_path):
     model, _ = load(tmp_path, "smpl")
     go, body = zero_pose("smpl", 4)

@@ -115,11 +115,14 @@ def test_second_demo_run_executes_no_action(demo_ws):
 @pytest.mark.slow
 def test_make_demo_twice_the_second_is_a_no_op(demo_ws):
     """``make demo`` on the (already run) reduced workspace: exports + report once, then nothing."""
-    if shutil.which("make") is None or not (REPO / ".venv" / "bin" / "motionpipe").exists():
-        pytest.skip("needs make and the .venv of `make test`")
-    if motionpipe("report", "--help").returncode != 0:
-        pytest.skip("`motionpipe report` is not available yet")
-    make = ["make", "--no-print-directory", "-o", ".venv/.installed", "demo", f"DEMO={demo_ws}"]
+    if shutil.which("make") is None:
+        pytest.skip("the make program is not installed")
+    # The Makefile's VENV is the environment running these tests (.venv itself under `make test`);
+    # `-o` keeps make from reinstalling it.
+    venv = Path(sys.prefix)
+    assert (venv / "bin" / "motionpipe").is_file() and (venv / "bin" / "python").is_file(), \
+        f"{venv} has no bin/motionpipe and bin/python: install motionpipe (pip install -e .) in a venv"
+    make = ["make", "--no-print-directory", f"VENV={venv}", "-o", f"{venv}/.installed", "demo", f"DEMO={demo_ws}"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     first = subprocess.run(make, capture_output=True, text=True, cwd=REPO, env=env, timeout=600)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]

@@ -8,14 +8,13 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from schemas.kinematics import forward_kinematics, offsets_from_joints  # noqa: E402
-from schemas.rotations import Rot6D, SixDConvention, axis_angle_to_matrix  # noqa: E402
-from schemas.skeletons import get_skeleton  # noqa: E402
-from stages.models import dsag as M  # noqa: E402
-from stages.training import dsag as TD  # noqa: E402
+from schemas.kinematics import forward_kinematics, offsets_from_joints
+from schemas.rotations import Rot6D, SixDConvention, axis_angle_to_matrix
+from schemas.skeletons import get_skeleton
+from stages.models import dsag as M
+from stages.training import dsag as TD
 
 PARENTS = get_skeleton("dsag52").parents
 

@@ -178,7 +178,7 @@ def test_real_humanml3d_joints_ordering():
 
     path = SHARED / "samples" / "humanml3d" / "new_joints_012314.npy"
     if not path.is_file():
-        pytest.skip("shared HumanML3D sample not available")
+        pytest.skip(f"{path} is absent (../shared)")
     clip = np.load(path).astype(np.float64)  # (T, 22, 3)
     windows = np.stack([clip[s:s + 20] for s in range(0, clip.shape[0] - 20, 5)])  # (N, 20, 22, 3)
     labels = np.zeros(windows.shape[0], dtype=np.int64)

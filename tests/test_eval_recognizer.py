@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from stages.evaluation.recognition import (MotionRecognizer, extract_features, record_to_recognizer,  # noqa: E402
+from stages.evaluation.recognition import (MotionRecognizer, extract_features, record_to_recognizer,
                                            recognizer_digest, recognizer_input, recognizer_to_record)
-from stages.evaluation.recognizer_training import (RecognizerParams, sample_joints, train_recognizer,  # noqa: E402
+from stages.evaluation.recognizer_training import (RecognizerParams, sample_joints, train_recognizer,
                                                    train_recognizer_stage)
 
 J = 6

@@ -9,16 +9,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import fsspec
 import pytest
 
 from conftest import REPO
-
-fsspec = pytest.importorskip("fsspec")
-
-from pipeline.cas import BlobStore  # noqa: E402
-from pipeline.config import load_config  # noqa: E402
-from pipeline.errors import ConfigError, SourceError  # noqa: E402
-from pipeline.storage import FsspecBlobStore, is_url, open_blob_store  # noqa: E402
+from pipeline.cas import BlobStore
+from pipeline.config import load_config
+from pipeline.errors import ConfigError, SourceError
+from pipeline.storage import FsspecBlobStore, is_url, open_blob_store
 
 
 @pytest.fixture(autouse=True)
@@ -227,7 +225,7 @@ def test_a_tampered_cached_source_file_is_refetched_not_returned(tmp_path, memor
 
 
 def test_a_run_reads_the_true_bytes_behind_a_tampered_source_cache(tmp_path, memory_url):
-    np = pytest.importorskip("numpy")
+    import numpy as np
     ref, _ = _run(_demo_workspace(tmp_path / "a", memory_url + "/a"), executor="serial")
     cached = sorted((tmp_path / "source-cache").rglob("clip_*.npy"))
     assert len(cached) == 24
@@ -243,7 +241,6 @@ def test_a_run_reads_the_true_bytes_behind_a_tampered_source_cache(tmp_path, mem
         assert hashlib.sha256(path.read_bytes()).hexdigest() == path.parent.name
 
 
-@pytest.mark.skipif(not hasattr(__import__("os"), "getuid"), reason="POSIX ownership")
 def test_the_default_source_cache_is_private_and_checked(tmp_path, memory_url, monkeypatch):
     import os
     import tempfile

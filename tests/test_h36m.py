@@ -26,7 +26,7 @@ PURCHASES = SAMPLES / "S11" / "purchases_1.txt"
 def _need(*paths: Path) -> None:
     for p in paths:
         if not p.exists():
-            pytest.skip(f"{p} is absent")
+            pytest.skip(f"{p} is absent (../shared)")
 
 
 @pytest.fixture(scope="module")
@@ -232,7 +232,7 @@ def test_convert_cli_h36m_expmap(tmp_path):
 
     sample = Path(__file__).resolve().parents[2] / "shared" / "samples" / "h36m_expmap" / "S1" / "walking_1.txt"
     if not sample.exists():
-        pytest.skip(f"{sample} not available")
+        pytest.skip(f"{sample} is absent (../shared)")
     repo = Path(__file__).resolve().parents[1]
     for fk in ("correct", "martinez"):
         out = tmp_path / f"{fk}.npz"

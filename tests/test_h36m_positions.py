@@ -35,7 +35,7 @@ D3 = "MyPoseFeatures/D3_Positions"
 
 def _need(path: Path) -> None:
     if not path.exists():
-        pytest.skip(f"{path} is absent")
+        pytest.skip(f"{path} is absent (../shared)")
 
 
 def _positions_mm(n: int, seed: int = 0) -> np.ndarray:

@@ -29,7 +29,7 @@ UNCHANGED = np.setdiff1d(np.arange(263), FIX_SENSITIVE_DIMS)
 def _need(*paths: Path) -> None:
     for p in paths:
         if not p.exists():
-            pytest.skip(f"{p} is absent")
+            pytest.skip(f"{p} is absent (../shared)")
 
 
 def _oracle(name: str) -> np.ndarray:

@@ -7,6 +7,7 @@ writer must reproduce its bytes. Those tests skip otherwise.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 from pathlib import Path
@@ -29,12 +30,15 @@ README_TOKENS = ("a/DET man/NOUN kick/VERB something/PRON or/CCONJ someone/PRON 
                  "leg/NOUN").split()
 README_LINE = f"{README_CAPTION}#{' '.join(README_TOKENS)}#0.0#0.0"
 TOKEN_RE = re.compile(r"[^\s/#]+/[A-Z]+")
+# Whether spaCy and its model are installed, found without the tagger's own loader (_spacy_nlp), so
+# that a loader that wrongly says "not installed" fails the spaCy test instead of skipping it.
+SPACY_INSTALLED = all(importlib.util.find_spec(m) is not None for m in ("spacy", "en_core_web_sm"))
 
 
 def _need(*paths: Path) -> None:
     for p in paths:
         if not p.exists():
-            pytest.skip(f"{p} is absent")
+            pytest.skip(f"{p} is absent (../shared)")
 
 
 def _clip(clip_id: str, frames: int, seed: int, captions=None, tokens=None) -> dict:
@@ -543,7 +547,7 @@ def test_backend_choice():
         tokenize_caption("a man walks", backend="nltk")
     with pytest.raises(TypeError):
         tokenize_caption(b"a man walks")  # type: ignore[arg-type]
-    if _spacy_nlp() is None:
+    if not SPACY_INSTALLED:
         assert tagger_name() == "fallback-1"
         assert tokenize_caption(README_CAPTION) == README_TOKENS
         with pytest.raises(RuntimeError, match="not installed"):
@@ -551,9 +555,9 @@ def test_backend_choice():
 
 
 def test_spacy_backend_follows_text_process():
-    pytest.importorskip("spacy")
-    if _spacy_nlp() is None:
-        pytest.skip("spaCy's en_core_web_sm model is not installed")
+    if not SPACY_INSTALLED:
+        pytest.skip("the optional packages spacy and en_core_web_sm are not installed")
+    assert _spacy_nlp() is not None
     tokens = tokenize_caption(README_CAPTION, backend="spacy")
     # POS of "his" depends on the spaCy version (DET in the release); the words must match.
     assert [t.split("/")[0] for t in tokens] == [t.split("/")[0] for t in README_TOKENS]

@@ -209,7 +209,7 @@ DOC_FINE_COUNTS = {101: 25, 102: 49, 103: 43, 104: 26, 105: 24, 106: 24, 107: 24
 
 def _real_humanact12_names() -> list[str]:
     if not HUMANML3D_INDEX.exists():
-        pytest.skip(f"{HUMANML3D_INDEX} not present")
+        pytest.skip(f"{HUMANML3D_INDEX} is absent (../shared)")
     names = []
     for line in HUMANML3D_INDEX.read_text().splitlines()[1:]:
         source = line.split(",")[0]
@@ -465,7 +465,7 @@ def test_humanact12poses_malicious_pickle_refused(tmp_path):
 # -- UESTC names and splits ---------------------------------------------------------------------------
 def _real_uestc_names() -> list[str]:
     if not UESTC_NAMES.exists():
-        pytest.skip(f"{UESTC_NAMES} not present")
+        pytest.skip(f"{UESTC_NAMES} is absent (../shared)")
     return [os.path.basename(line.strip()) for line in UESTC_NAMES.read_text().splitlines() if line.strip()]
 
 

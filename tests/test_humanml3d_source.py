@@ -32,7 +32,7 @@ README_LINE = ("a man kicks something or someone with his left leg.#a/DET man/NO
 
 def _need(path: Path) -> None:
     if not path.exists():
-        pytest.skip(f"{path} is absent")
+        pytest.skip(f"{path} is absent (../shared)")
 
 
 def _index(*lines: str) -> bytes:

@@ -606,7 +606,8 @@ def _real_base() -> bytes:
     return path.read_bytes() if path.is_file() else b""
 
 
-@pytest.mark.skipif(not (SAMPLES / f"{SAMPLE_NAMES[1]}.skeleton").is_file(), reason="real samples not available")
+@pytest.mark.skipif(not (SAMPLES / f"{SAMPLE_NAMES[1]}.skeleton").is_file(),
+                    reason="real samples not available (../shared/samples/ntu)")
 @settings(max_examples=60, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(_mutated(_real_base()))

@@ -315,7 +315,7 @@ def test_preview_command_from_the_workspace_and_from_a_npy(workspaces, tmp_path)
 def test_real_ntu_sample_renders_inside_the_frame():
     sample = SHARED / "samples" / "ntu" / "S001C001P001R001A011.skeleton"
     if not sample.exists():
-        pytest.skip(f"real NTU samples ({sample.parent}) are not available")
+        pytest.skip(f"{sample} is absent (../shared)")
     from stages.readers.ntu import read_ntu
 
     view = clip_view(read_ntu(sample).validate().to_record())

@@ -4,6 +4,8 @@ Skips, saying why, only where no Chromium is installed (CI installs Debian's ``c
 
 from __future__ import annotations
 
+import os
+import shutil
 import struct
 from pathlib import Path
 
@@ -14,10 +16,18 @@ from stages.report.browser import check_page, find_chromium
 
 pytest_plugins = ["report_workspace"]
 
+# Looked for here, not through find_chromium (ours: a regression there must fail, not skip the file).
+CHROMIUM = os.environ.get("MOTIONPIPE_CHROMIUM") or next(
+    filter(None, map(shutil.which, ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"))), None)
+
 pytestmark = pytest.mark.skipif(
-    find_chromium() is None,
+    CHROMIUM is None,
     reason="Chromium is not installed here (CI installs Debian's 'chromium' in .ci/run: apt-get install -y "
            "chromium; or set MOTIONPIPE_CHROMIUM to a Chromium executable)")
+
+
+def test_find_chromium_finds_the_installed_browser():
+    assert find_chromium() == CHROMIUM
 
 
 def png_size(data: bytes) -> tuple[int, int]:

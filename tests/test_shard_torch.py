@@ -9,11 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from stages.shards.format import ShardError, encode_sample, write_shard, write_shard_set  # noqa: E402
-from stages.shards.torch_data import (ShardIterableDataset, ShardMapDataset,  # noqa: E402
+from stages.shards.format import ShardError, encode_sample, write_shard, write_shard_set
+from stages.shards.torch_data import (ShardIterableDataset, ShardMapDataset,
                                       collate_padded)
 
 VIEW = {"view": "toy", "version": "1", "description": "generated clips",

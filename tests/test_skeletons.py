@@ -448,7 +448,7 @@ def test_fk_dtype_and_shape_errors():
 def _shared(path: str) -> Path:
     p = SHARED / path
     if not p.exists():
-        pytest.skip(f"{p} not available")
+        pytest.skip(f"{p} is absent (../shared)")
     return p
 
 

@@ -10,12 +10,11 @@ import json
 import math
 
 import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from stages.models.summary import register, summarize  # noqa: E402
-from stages.models.t2mgpt_gpt import GPT_PRESETS, T2MGPT  # noqa: E402
-from stages.models.t2mgpt_vq import (VQ_PRESETS, VQVAE, QuantizeEMAReset, load_released,  # noqa: E402
+from stages.models.summary import register, summarize
+from stages.models.t2mgpt_gpt import GPT_PRESETS, T2MGPT
+from stages.models.t2mgpt_vq import (VQ_PRESETS, VQVAE, QuantizeEMAReset, load_released,
                                      released_state_dict)
 
 # Released-checkpoint layout, written out from reading Mael-zys/T2M-GPT models/{vqvae,encdec,resnet,

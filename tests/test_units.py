@@ -683,21 +683,26 @@ def test_code_digest_exclude_parameter(tmp_path):
     assert code_digest("labstages.a", path, exclude=("pipeline", "zzlib")) == excluded
 
 
-def test_code_digest_follows_local_package_named_like_an_installed_one(tmp_path):
-    from importlib import metadata
+def test_code_digest_follows_local_package_named_like_an_installed_one(tmp_path, monkeypatch):
+    from pipeline import codedigest
 
-    if "schemas" not in metadata.packages_distributions():
-        pytest.skip("motionpipe is not installed here, so no distribution provides 'schemas'")
-    t = Tree(tmp_path / "code")
-    t.write("labstages/__init__.py", "")
-    t.write("labstages/a.py", "from schemas import motion\n")
-    t.write("schemas/__init__.py", "")
-    t.write("schemas/motion.py", "FPS = 30\n")
+    # An installed distribution provides a top-level 'schemas' (motionpipe does, once installed); set
+    # here so that the test holds however (or whether) motionpipe is installed.
+    monkeypatch.setattr(codedigest, "_distributions", lambda: {"schemas": ["motionpipe"]})
+    t, site = Tree(tmp_path / "code"), Tree(tmp_path / "site-packages")
+    for tree in (t, site):
+        tree.write("labstages/__init__.py", "")
+        tree.write("labstages/a.py", "from schemas import motion\n")
+        tree.write("schemas/__init__.py", "")
+        tree.write("schemas/motion.py", "FPS = 30\n")
     path = str(t.root / "labstages" / "a.py")
     before = code_digest("labstages.a", path)
     assert "schemas/motion.py" in before.files
     t.write("schemas/motion.py", "FPS = 60\n")
     assert code_digest("labstages.a", path).digest != before.digest
+    # the control: installed (under site-packages), the other distribution's 'schemas' is not followed
+    installed = code_digest("labstages.a", str(site.root / "labstages" / "a.py"))
+    assert set(installed.files) == {"labstages/__init__.py", "labstages/a.py"}
 
 
 def test_code_digest_ignores_comments(tree):

@@ -12,7 +12,7 @@ import pytest
 
 from stages.commands import InputError
 from stages.xpose import cli, fingers, smoothing
-from tests.conftest import REPO
+from conftest import REPO
 
 
 def run_cli(*argv: str) -> int:
@@ -123,9 +123,6 @@ def test_input_errors(tmp_path):
 
 
 def test_end_to_end_through_python_m_pipeline(data, tmp_path):
-    text = (REPO / "stages" / "commands.py").read_text()
-    if "xpose.cli" not in text and "from stages.xpose import cli" not in text:
-        pytest.skip("stages/commands.py does not register stages.xpose.cli yet")
     out = tmp_path / "e2e.npy"
     proc = subprocess.run([sys.executable, "-m", "pipeline", "xpose", "smooth", str(data), "-o", str(out)],
                           capture_output=True, text=True, cwd=REPO, timeout=120)

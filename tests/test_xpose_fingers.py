@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from stages.xpose import fingers as fg
-from tests.conftest import SHARED
+from conftest import SHARED
 
 ORACLE = SHARED / "oracle" / "dsag"
 

@@ -9,7 +9,7 @@ from stages.xpose.pairing import (
     apply_pairing, candidate_orders, facing_decisions, facing_order, facing_sines, frame_assignment,
     kinect_facing_normals, kinect_frames, kinect_pixel_centers, pair_persons,
 )
-from tests.conftest import SHARED
+from conftest import SHARED
 
 UP = np.array([0.0, 1.0, 0.0])
 EXPOSE_TO_KINECT = np.diag([-1.0, -1.0, 1.0])  # OpenCV camera (x right, y down) <-> Kinect space (x left, y up)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from stages.xpose import smoothing as sm
-from tests.conftest import SHARED
+from conftest import SHARED
 
 ORACLE = SHARED / "oracle" / "dsag"
 
