@@ -10,10 +10,15 @@ to a helper changes it.
 from __future__ import annotations
 
 import ast
+import contextlib
 import functools
+import hashlib
+import json
+import os
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
+from typing import Any, Iterator
 
 from .digest import digest_json, sha256_text
 
@@ -37,27 +42,94 @@ def _strip_docstrings(tree: ast.AST) -> None:
                 node.body = body[1:] or [ast.Pass()]
 
 
-_parse_cache: dict[tuple[str, int, int], tuple[str, list[tuple[int, str | None, list[str]]]]] = {}
+Imports = list[tuple[int, str | None, list[str]]]  # (level, module, names) of each import statement
+_parse_cache: dict[tuple[str, int, int], tuple[str, Imports]] = {}
+_session: dict[str, Any] | None = None  # see digest_session
 
 
-def _parse(path: Path) -> tuple[str, list[tuple[int, str | None, list[str]]]]:
-    """Normalised digest of one file and its import statements (level, module, names)."""
+def _parse(path: Path) -> tuple[str, Imports]:
+    """Normalised digest of one file and its import statements (level, module, names).
+
+    Memoised in the process by (path, mtime, size) and, inside :func:`digest_session` with a
+    cache file, across processes: a file whose size and mtime are unchanged is not read, and one
+    whose bytes hash as before (a ``touch``, a checkout) is not parsed again."""
+    session = _session
+    if session is not None and str(path) in session["seen"]:
+        return session["seen"][str(path)]
     st = path.stat()
     cache_key = (str(path), st.st_mtime_ns, st.st_size)
     hit = _parse_cache.get(cache_key)
-    if hit is not None:
-        return hit
-    tree = ast.parse(path.read_bytes(), filename=str(path))
+    stored = session["disk"].get(str(path)) if session is not None else None
+    if hit is None and stored is not None and (stored["mtime_ns"], stored["size"]) == (st.st_mtime_ns, st.st_size):
+        hit = (stored["digest"], [(lv, m, list(n)) for lv, m, n in stored["imports"]])
+    if hit is None:
+        raw = path.read_bytes()
+        raw_sha = hashlib.sha256(raw).hexdigest()
+        if stored is not None and stored["sha256"] == raw_sha:
+            hit = (stored["digest"], [(lv, m, list(n)) for lv, m, n in stored["imports"]])
+        else:
+            hit = _digest_source(raw, path)
+        if session is not None:
+            session["disk"][str(path)] = {"mtime_ns": st.st_mtime_ns, "size": st.st_size, "sha256": raw_sha,
+                                          "digest": hit[0], "imports": hit[1]}
+            session["dirty"] = True
+    _parse_cache[cache_key] = hit
+    if session is not None:
+        session["seen"][str(path)] = hit
+    return hit
+
+
+def _digest_source(raw: bytes, path: Path) -> tuple[str, Imports]:
+    tree = ast.parse(raw, filename=str(path))
     _strip_docstrings(tree)
     digest = sha256_text(ast.dump(tree, annotate_fields=False, include_attributes=False))
-    imports: list[tuple[int, str | None, list[str]]] = []
+    imports: Imports = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             imports.extend((0, alias.name, []) for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
             imports.append((node.level, node.module, [alias.name for alias in node.names]))
-    _parse_cache[cache_key] = (digest, imports)
     return digest, imports
+
+
+@contextlib.contextmanager
+def digest_session(cache_file: Path | None = None) -> Iterator[None]:
+    """Compute many code digests at once (every stage of a DAG): inside, each file is stat-ed and
+    each import resolved once, and with ``cache_file`` (a JSON file the engine keeps in the
+    store) parse results persist across invocations, keyed by path, size and mtime with a
+    content check on a miss. Files are assumed not to change while the session lasts."""
+    global _session
+    if _session is not None:  # nested: the outer session does the work
+        yield
+        return
+    disk: dict[str, Any] = {}
+    if cache_file is not None:
+        try:
+            loaded = json.loads(cache_file.read_text())
+            if loaded.get("version") == _CACHE_VERSION:
+                disk = loaded["files"]
+        except (OSError, ValueError, KeyError, AttributeError):
+            disk = {}  # missing or unreadable: rebuilt below
+    _session = {"disk": disk, "seen": {}, "resolved": {}, "dirty": False}
+    try:
+        yield
+    finally:
+        session, _session = _session, None
+        if cache_file is not None and session["dirty"]:
+            _write_cache(cache_file, session["disk"])
+
+
+_CACHE_VERSION = 1
+
+
+def _write_cache(cache_file: Path, files: dict[str, Any]) -> None:
+    """Atomically (temp file + rename); a cache that cannot be written is only a slower next run."""
+    tmp = cache_file.with_name(f"{cache_file.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps({"version": _CACHE_VERSION, "files": files}, sort_keys=True))
+        os.replace(tmp, cache_file)
+    except OSError:
+        tmp.unlink(missing_ok=True)
 
 
 def code_root(module_name: str, module_file: str) -> Path:
@@ -71,11 +143,20 @@ def code_root(module_name: str, module_file: str) -> Path:
 
 
 def _module_file(root: Path, dotted: str) -> Path | None:
+    session = _session
+    if session is not None:
+        key = (str(root), dotted)
+        if key in session["resolved"]:
+            return session["resolved"][key]
     base = root.joinpath(*dotted.split("."))
+    found = None
     for candidate in (base.with_suffix(".py"), base / "__init__.py"):
         if candidate.is_file():
-            return candidate
-    return None
+            found = candidate
+            break
+    if session is not None:
+        session["resolved"][key] = found
+    return found
 
 
 def _package_of(module_name: str, is_package: bool) -> str:

@@ -14,6 +14,7 @@ from collections.abc import Iterator, Mapping
 from typing import Any
 
 from .cas import BlobStore
+from .codedigest import digest_session
 from .config import Config, find_config, load_config
 from .dag import Dag, known_source_names, known_stage_names, load_dag
 from .environment import environment, environment_digest
@@ -24,6 +25,9 @@ from .params import bind_params
 from .planner import (PENDING, Availability, Planner, StagePlan, derived_roots, empty_reason, not_configured,
                       paused_gc)
 from .sources import ScanResult, scan_source
+
+
+CODE_DIGEST_CACHE = "code-digests.json"
 
 
 class StageOutputs(Mapping):
@@ -148,9 +152,12 @@ class Workspace:
         return bound
 
     def static_keys(self, dag: Dag, params: dict[str, Any]) -> dict[str, StaticKey]:
+        """Every stage's static key; code digests are computed in one session whose parse results
+        persist in ``<store>/code-digests.json`` (a cache: deleting it costs one slower run)."""
         env = environment(self.config.env_libraries)
         env_d = environment_digest(env)
-        return {st.name: static_key(st, params[st.name], env, env_d) for st in dag.stages}
+        with digest_session(self.store / CODE_DIGEST_CACHE):
+            return {st.name: static_key(st, params[st.name], env, env_d) for st in dag.stages}
 
     def scan(self, dag: Dag, manifest: Manifest) -> dict[str, ScanResult]:
         """Every source of ``dag``; an optional source left out of the toml has no clips."""
