@@ -223,12 +223,41 @@ def cmd_synth(args: argparse.Namespace) -> int:
     from stages.synth.datasets import SOURCES, synthesize
 
     sources = args.sources or list(SOURCES)
+    if args.scale is not None:
+        return _synth_release(args, sources)
     try:
         written = synthesize(Path(args.out), sources, args.clips, args.seed, quirks=args.quirks)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     for source, info in written.items():
         print(f"{source}: " + ", ".join(f"{k}={v}" for k, v in info.items() if not isinstance(v, (list, dict))))
+    return 0
+
+
+RELEASE_SHAPED = ("ntu",)  # sources `synth --scale` writes at release shape
+
+
+def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
+    """``synth --scale F``: release-shaped synthetic sources at fraction F of the release."""
+    import time
+
+    other = [s for s in sources if s not in RELEASE_SHAPED]
+    if other or not args.sources:
+        raise InputError(f"synth --scale: release-shaped data exists for {', '.join(RELEASE_SHAPED)} only so far "
+                         f"(asked for {', '.join(other or sources)}); pass --sources ntu, or --clips N without --scale")
+    if args.quirks:
+        raise InputError("synth --scale writes the release's shape (its missing-skeleton list included); "
+                         "--quirks is for the --clips sets")
+    from stages.synth.ntu_release import synth_ntu_release
+
+    start = time.perf_counter()
+    try:
+        info = synth_ntu_release(Path(args.out), args.scale, args.seed)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    seconds = time.perf_counter() - start
+    print(f"ntu: folder={info['folder']}, files={info['files']}, missing={info['missing']}, "
+          f"bytes={info['bytes']} ({info['bytes'] / max(seconds, 1e-9) / 1e6:.1f} MB/s)")
     return 0
 
 
@@ -244,6 +273,9 @@ def register(sub: Any) -> None:
     p.add_argument("--quirks", action="store_true",
                    help="include the real files' quirks (CRLF, empty frames, spurious bodies, NaN/zero rows, "
                         "truncated files)")
+    p.add_argument("--scale", type=float, metavar="F",
+                   help="release-shaped data at fraction F of the release's file count (ntu: NTU-120 names, "
+                        "lengths, body counts and missing-skeleton list; docs/scale.md)")
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("convert", help="convert one raw dataset file to a canonical clip .npz")
