@@ -234,30 +234,36 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
-RELEASE_SHAPED = ("ntu",)  # sources `synth --scale` writes at release shape
+RELEASE_SHAPED = ("ntu", "humanact12", "uestc")  # sources `synth --scale` writes at release shape
 
 
 def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
-    """``synth --scale F``: release-shaped synthetic sources at fraction F of the release."""
+    """``synth --scale F``: release-shaped synthetic sources at fraction F of each release."""
     import time
 
     other = [s for s in sources if s not in RELEASE_SHAPED]
     if other or not args.sources:
-        raise InputError(f"synth --scale: release-shaped data exists for {', '.join(RELEASE_SHAPED)} only so far "
-                         f"(asked for {', '.join(other or sources)}); pass --sources ntu, or --clips N without --scale")
+        raise InputError(f"synth --scale: release-shaped data exists for {', '.join(RELEASE_SHAPED)} so far "
+                         f"(asked for {', '.join(other or sources)}); pass --sources with those, or --clips N "
+                         f"without --scale")
     if args.quirks:
         raise InputError("synth --scale writes the release's shape (its missing-skeleton list included); "
                          "--quirks is for the --clips sets")
+    from stages.synth.humanact12_release import synth_humanact12_release
     from stages.synth.ntu_release import synth_ntu_release
+    from stages.synth.uestc_release import synth_uestc_release
 
-    start = time.perf_counter()
-    try:
-        info = synth_ntu_release(Path(args.out), args.scale, args.seed)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-    seconds = time.perf_counter() - start
-    print(f"ntu: folder={info['folder']}, files={info['files']}, missing={info['missing']}, "
-          f"bytes={info['bytes']} ({info['bytes'] / max(seconds, 1e-9) / 1e6:.1f} MB/s)")
+    writers = {"ntu": synth_ntu_release, "humanact12": synth_humanact12_release, "uestc": synth_uestc_release}
+    for source in RELEASE_SHAPED:
+        if source not in sources:
+            continue
+        start = time.perf_counter()
+        try:
+            info = writers[source](Path(args.out), args.scale, args.seed)
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        rate = info["bytes"] / max(time.perf_counter() - start, 1e-9) / 1e6
+        print(f"{source}: " + ", ".join(f"{k}={v}" for k, v in info.items()) + f" ({rate:.1f} MB/s)")
     return 0
 
 
@@ -274,8 +280,8 @@ def register(sub: Any) -> None:
                    help="include the real files' quirks (CRLF, empty frames, spurious bodies, NaN/zero rows, "
                         "truncated files)")
     p.add_argument("--scale", type=float, metavar="F",
-                   help="release-shaped data at fraction F of the release's file count (ntu: NTU-120 names, "
-                        "lengths, body counts and missing-skeleton list; docs/scale.md)")
+                   help="release-shaped data at fraction F of each release (ntu, humanact12, uestc: the "
+                        "release's names, class shares, lengths and body counts; docs/scale.md)")
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("convert", help="convert one raw dataset file to a canonical clip .npz")

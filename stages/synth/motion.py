@@ -8,6 +8,7 @@ Every clip is drawn from ``numpy.random.default_rng(seed)``: the same seed gives
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -156,3 +157,28 @@ def generate(action: str, frames: int, fps: float = 30.0, seed: int = 0, stature
     poses += rng.normal(scale=np.deg2rad(0.5), size=poses.shape)  # a little tremor, per clip
     joints = forward_kinematics(axis_angle_to_matrix(poses), offsets, SMPL_24.parents, roots)
     return Motion(action=action, fps=fps, axis_angle=poses, root=roots, joints=joints.astype(np.float32))
+
+
+BANK_FRAMES = 300  # the longest release-shaped clip
+BANK_SEEDS = 4  # bank clips per (action, fps)
+
+
+@functools.lru_cache(maxsize=None)
+def _bank(action: str, fps: float, seed: int) -> Motion:
+    return generate(action, BANK_FRAMES, fps=fps, seed=seed)
+
+
+def bank_window(action: str, frames: int, fps: float, rng: np.random.Generator) -> Motion:
+    """A clip of ``frames`` frames cut from one of a few long clips of ``action`` made once per
+    process, with its own start and jitter (0.5 mm on the joints, 0.1 degree on the rotations): what
+    release-size synthetic sets use instead of :func:`generate`, at a fraction of its cost."""
+    if not 1 <= frames <= BANK_FRAMES:
+        raise ValueError(f"frames must be 1..{BANK_FRAMES}, got {frames}")
+    bank = _bank(action, float(fps), int(rng.integers(BANK_SEEDS)))
+    start = int(rng.integers(0, BANK_FRAMES - frames + 1))
+    cut = slice(start, start + frames)
+    root = bank.root[:, cut] - bank.root[:, start:start + 1] * np.array([1.0, 0.0, 1.0])  # start at the origin
+    shift = (root - bank.root[:, cut])[:, :, None, :]
+    joints = bank.joints[:, cut] + shift + rng.normal(scale=5e-4, size=(bank.joints.shape[0], frames, 24, 3))
+    axis_angle = bank.axis_angle[:, cut] + rng.normal(scale=np.deg2rad(0.1), size=(bank.axis_angle.shape[0], frames, 24, 3))
+    return Motion(action=action, fps=fps, axis_angle=axis_angle, root=root, joints=joints.astype(np.float32))

@@ -24,7 +24,6 @@ bodies (tests/test_ntu_release.py), at tens of MB/s instead of 3.
 from __future__ import annotations
 
 import functools
-import os
 from pathlib import Path
 from typing import Any
 
@@ -199,5 +198,4 @@ def synth_ntu_release(root: Path, scale: float, seed: int = 0) -> dict[str, Any]
             f.write(data)
         total += len(data)
     (folder / MISSING_LIST).write_text("".join(f"{n}\n" for n in missing))
-    return {"folder": str(folder), "files": len(names), "missing": len(missing), "bytes": total,
-            "pid": os.getpid()}
+    return {"folder": str(folder), "files": len(names), "missing": len(missing), "bytes": total}
