@@ -50,6 +50,7 @@ bench: $(STAMP)
 	$(PY) bench/bench_dask.py --repeat 1
 	$(PY) bench/bench_preview.py
 	$(PY) bench/bench_synth.py --scale 0.01
+	$(PY) bench/bench_scale.py --scale 0.01
 
 # `make lock` (docs/environment.md): a fresh venv from the package registry alone (pyproject's
 # dependencies with the test and dask extras, torch exactly 2.13.0), frozen to plain name==version

@@ -110,7 +110,7 @@ def digest_session(cache_file: Path | None = None) -> Iterator[None]:
                 disk = loaded["files"]
         except (OSError, ValueError, KeyError, AttributeError):
             disk = {}  # missing or unreadable: rebuilt below
-    _session = {"disk": disk, "seen": {}, "resolved": {}, "dirty": False}
+    _session = {"disk": disk, "seen": {}, "resolved": {}, "digests": {}, "dirty": False}
     try:
         yield
     finally:
@@ -179,7 +179,19 @@ def _other_distribution(top: str, own: str, root: Path) -> bool:
 
 
 def code_digest(module_name: str, module_file: str, exclude: tuple[str, ...] = (ENGINE_PACKAGE,)) -> CodeDigest:
-    """Digest of a module and its transitive in-repo imports (see module docstring)."""
+    """Digest of a module and its transitive in-repo imports (see module docstring); inside a
+    :func:`digest_session`, computed once per module."""
+    session = _session
+    if session is None:
+        return _code_digest(module_name, module_file, exclude)
+    key = (module_name, module_file, exclude)
+    found = session["digests"].get(key)
+    if found is None:
+        found = session["digests"][key] = _code_digest(module_name, module_file, exclude)
+    return found
+
+
+def _code_digest(module_name: str, module_file: str, exclude: tuple[str, ...]) -> CodeDigest:
     root = code_root(module_name, module_file)
     own = module_name.split(".")[0]
     files: dict[str, str] = {}

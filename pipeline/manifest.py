@@ -161,17 +161,16 @@ class Manifest:
             self.db.execute("UPDATE runs SET finished_utc=?, status=?, executed=?, cached=?, failed=? WHERE run_id=?",
                             (utc_now(), status, executed, cached, failed, run_id))
 
-    def record_stage(self, run_id: int, stage: str, executed: int, cached: int, fresh: int, failed: int,
-                     seconds: float, note: str = "") -> None:
-        """One stage's counts in a run; ``note`` (e.g. why it had nothing to do) stays the stage's
-        note until a later run of the stage records another, or none."""
+    def record_stages(self, run_id: int, rows: list[tuple[str, int, int, int, int, float, str]]) -> None:
+        """Stages' counts in a run, (stage, executed, cached, fresh, failed, seconds, note) each, in one
+        transaction. A ``note`` (e.g. why it had nothing to do) stays the stage's note until a later
+        run of the stage records another, or none."""
         with self:
-            self.db.execute("INSERT OR REPLACE INTO run_stages VALUES(?,?,?,?,?,?,?)",
-                            (run_id, stage, executed, cached, fresh, failed, seconds))
-            if note:
-                self.db.execute("INSERT OR REPLACE INTO stage_notes VALUES(?,?,?)", (stage, note, run_id))
-            else:
-                self.db.execute("DELETE FROM stage_notes WHERE stage=?", (stage,))
+            self.db.executemany("INSERT OR REPLACE INTO run_stages VALUES(?,?,?,?,?,?,?)",
+                                [(run_id, *row[:6]) for row in rows])
+            self.db.executemany("INSERT OR REPLACE INTO stage_notes VALUES(?,?,?)",
+                                [(row[0], row[6], run_id) for row in rows if row[6]])
+            self.db.executemany("DELETE FROM stage_notes WHERE stage=?", [(row[0],) for row in rows if not row[6]])
 
     def stage_notes(self) -> dict[str, str]:
         """stage -> its note from the last run that ran it (stages without one are absent)."""

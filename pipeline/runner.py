@@ -180,12 +180,12 @@ class Runner:
                     plan = planner.plan_stage(st, statics[st.name], params[st.name], avail)
                 summary = self._run_stage(plan, params[st.name], t0)
                 avail[st.name] = self._availability(plan, manifest, avail)
-                manifest.record_stage(run_id, st.name, summary.executed, summary.cached, summary.fresh,
-                                      summary.failed, summary.seconds, note=summary.note)
                 summaries.append(summary)
+            self._record_stages(run_id, summaries)
             manifest.confirm_stage_states(self.ws.blobs.signature(), planner.cas_signature,
                                           planner.verified_states | self.recorded)
         except BaseException:
+            self._record_stages(run_id, summaries)
             manifest.finish_run(run_id, "error", sum(s.executed for s in summaries),
                                 sum(s.cached for s in summaries), len(self.failures))
             raise
@@ -196,6 +196,11 @@ class Runner:
         manifest.finish_run(run_id, status, result.executed, sum(s.cached for s in summaries),
                             sum(s.failed for s in summaries))
         return result
+
+    def _record_stages(self, run_id: int, summaries: list[StageSummary]) -> None:
+        """Every stage's counts and note of this run, in one transaction (not one per stage)."""
+        self.manifest.record_stages(run_id, [(s.stage, s.executed, s.cached, s.fresh, s.failed, s.seconds, s.note)
+                                             for s in summaries if not s.skipped.startswith("run stopped")])
 
     def _availability(self, plan: StagePlan, manifest: Manifest,
                       upstream: dict[str, Availability]) -> Availability:

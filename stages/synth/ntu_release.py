@@ -31,7 +31,7 @@ import numpy as np
 
 from stages.synth import motion as mo
 from stages.synth.ntu_dataset import NTU_ACTION, smpl_to_kinect25
-from stages.synth.ntu_writer import LEAF_JOINTS, NUM_JOINTS, format_number
+from stages.synth.ntu_writer import LEAF_JOINTS, NUM_JOINTS, format_number, project
 
 RELEASE_SAMPLES = 114_480  # NTU RGB+D 120 (sources.md §1.1)
 RELEASE_MISSING = 535  # samples of NTU-120 without a skeleton file (the release's missing list)
@@ -106,12 +106,6 @@ def _lookup(values: np.ndarray, decimals: int, bounds: tuple[float, float], suff
     if k.size and (k.min() < 0 or k.max() >= len(table)):
         raise ValueError(f"synthetic NTU {what} outside {bounds}: {values.min():.3f} .. {values.max():.3f}")
     return table[k]
-
-
-def project(xyz: np.ndarray, f: float, cx: float, cy: float) -> np.ndarray:
-    """The writer's pinhole projection (``ntu_writer._project``), vectorised over any leading axes."""
-    z = np.where(np.abs(xyz[..., 2]) > 1e-6, xyz[..., 2], 1.0)
-    return np.stack([cx - f * xyz[..., 0] / z, cy - f * xyz[..., 1] / z], axis=-1)
 
 
 def pixel_grid(values: np.ndarray) -> np.ndarray:

@@ -75,15 +75,16 @@ def format_number(value: float | int) -> str:
     return f"{v:.7G}"
 
 
-def _project(xyz: np.ndarray, f: float, cx: float, cy: float) -> np.ndarray:
-    z = np.where(np.abs(xyz[:, 2]) > 1e-6, xyz[:, 2], 1.0)
-    return np.stack([cx - f * xyz[:, 0] / z, cy - f * xyz[:, 1] / z], axis=1)
+def project(xyz: np.ndarray, f: float, cx: float, cy: float) -> np.ndarray:
+    """Pinhole projection of (..., 3) camera-space points to (..., 2) pixels."""
+    z = np.where(np.abs(xyz[..., 2]) > 1e-6, xyz[..., 2], 1.0)
+    return np.stack([cx - f * xyz[..., 0] / z, cy - f * xyz[..., 1] / z], axis=-1)
 
 
 def _body_lines(body: SynthBody) -> list[str]:
     xyz = np.asarray(body.xyz, dtype=np.float64).reshape(NUM_JOINTS, 3)
-    depth = _project(xyz, 365.0, 256.0, 212.0) if body.depth_xy is None else np.asarray(body.depth_xy, np.float64)
-    color = _project(xyz, 1060.0, 960.0, 540.0) if body.color_xy is None else np.asarray(body.color_xy, np.float64)
+    depth = project(xyz, 365.0, 256.0, 212.0) if body.depth_xy is None else np.asarray(body.depth_xy, np.float64)
+    color = project(xyz, 1060.0, 960.0, 540.0) if body.color_xy is None else np.asarray(body.color_xy, np.float64)
     if body.orientation is None:
         orient = np.tile([0.9238795, 0.0, 0.3826834, 0.0], (NUM_JOINTS, 1))
         orient[list(LEAF_JOINTS)] = 0.0
