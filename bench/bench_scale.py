@@ -132,6 +132,15 @@ def tree_size(folder: Path) -> tuple[int, int]:
     return total, count
 
 
+def stage_bytes(manifest: Path) -> list[tuple[str, int]]:
+    """(stage, bytes of its current outputs), largest first."""
+    import sqlite3
+
+    with sqlite3.connect(f"file:{manifest}?mode=ro", uri=True) as db:
+        return db.execute("SELECT o.stage, SUM(a.nbytes) FROM outputs o JOIN artifacts a ON a.digest = o.digest "
+                          "GROUP BY o.stage ORDER BY 2 DESC").fetchall()
+
+
 def mib(n: float) -> str:
     return f"{n / 2**20:.0f} MiB"
 
@@ -177,6 +186,8 @@ def main() -> None:
         blob_bytes, blob_files = tree_size(store / "cas")
         manifest_bytes = sum(os.path.getsize(p) for p in store.glob("manifest.sqlite*"))
         print(f"store: blobs {mib(blob_bytes)} in {blob_files} files, manifest {mib(manifest_bytes)}")
+        for stage, nbytes in stage_bytes(store / "manifest.sqlite")[:8]:
+            print(f"  {stage:<24} {mib(nbytes):>10}")
 
         for label, command in (("no-op run", ["run"]), ("plan", ["plan"])):
             seconds = min(motionpipe(ws, *command)[0] for _ in range(3))
