@@ -49,6 +49,7 @@ bench: $(STAMP)
 	$(PY) bench/bench_t2mgpt_vq_step.py --quick
 	$(PY) bench/bench_dask.py --repeat 1
 	$(PY) bench/bench_preview.py
+	$(PY) bench/bench_ntu_parse.py --mb 10 --repeat 3 --official
 	$(PY) bench/bench_synth.py --scale 0.01
 	$(PY) bench/bench_scale.py --scale 0.01
 
