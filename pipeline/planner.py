@@ -46,9 +46,6 @@ class Availability:
     empty_reason: str = ""  # why it has no clips, when it has none (for the error of a global reader)
     _source_digests: dict[str, str] | None = None
 
-    def clip_count(self) -> int:
-        return len(self.files) if self.is_source else len(self.digests)
-
     def root(self, clip: str) -> str:
         return self.roots.get(clip, clip)
 
