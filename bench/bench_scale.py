@@ -5,7 +5,7 @@ the incremental commands users run, measured (docs/scale.md).
     .venv/bin/python bench/bench_scale.py --scale 0.1 --keep /data/rehearsal
 
 Sources: the release-shaped ones of ``motionpipe synth --scale`` (NTU-120, HumanAct12 with ACTOR's
-pickle, UESTC so far; the others are left out of the workspace, so their stages have nothing to do). Training stages run the ``tiny``
+pickle, UESTC, Human3.6M so far; the others are left out of the workspace, so their stages have nothing to do). Training stages run the ``tiny``
 presets for ``--steps`` steps: the rehearsal measures the data path, not training.
 
 Steps, each timed: synth; cold ``run``; no-op ``run``; ``plan``; one raw NTU file edited, then
@@ -29,10 +29,10 @@ from pathlib import Path
 
 from _toy import REPO
 
-RELEASE_SHAPED = ("ntu", "humanact12", "uestc")
+RELEASE_SHAPED = ("ntu", "humanact12", "uestc", "h36m")
 # source stage -> the raw folder it reads (for its MB/s)
 SOURCE_STAGES = {"ntu_clip": "ntu", "humanact12_clip": "humanact12", "humanact12_actor_clips": "HumanAct12Poses",
-                 "uestc_clips": "uestc"}
+                 "uestc_clips": "uestc", "h36m_expmap_clip": "h36m/dataset"}
 SOURCES_TOML = """[sources.ntu]
 path = "raw/ntu"
 [sources.humanact12]
@@ -47,6 +47,12 @@ path = "raw/uestc"
 path = "raw/uestc"
 [sources.uestc_classes]
 path = "raw/uestc"
+[sources.h36m_expmap]
+path = "raw/h36m/dataset"
+[sources.h36m_d3]
+path = "raw/h36m"
+[sources.h36m_videopose3d]
+path = "raw/h36m"
 """
 
 

@@ -234,7 +234,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
-RELEASE_SHAPED = ("ntu", "humanact12", "uestc")  # sources `synth --scale` writes at release shape
+RELEASE_SHAPED = ("ntu", "humanact12", "uestc", "h36m")  # sources `synth --scale` writes at release shape
 
 
 def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
@@ -249,11 +249,13 @@ def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
     if args.quirks:
         raise InputError("synth --scale writes the release's shape (its missing-skeleton list included); "
                          "--quirks is for the --clips sets")
+    from stages.synth.h36m_writer import synth_h36m_release
     from stages.synth.humanact12_release import synth_humanact12_release
     from stages.synth.ntu_release import synth_ntu_release
     from stages.synth.uestc_release import synth_uestc_release
 
-    writers = {"ntu": synth_ntu_release, "humanact12": synth_humanact12_release, "uestc": synth_uestc_release}
+    writers = {"ntu": synth_ntu_release, "humanact12": synth_humanact12_release, "uestc": synth_uestc_release,
+               "h36m": synth_h36m_release}
     for source in RELEASE_SHAPED:
         if source not in sources:
             continue
@@ -280,7 +282,7 @@ def register(sub: Any) -> None:
                    help="include the real files' quirks (CRLF, empty frames, spurious bodies, NaN/zero rows, "
                         "truncated files)")
     p.add_argument("--scale", type=float, metavar="F",
-                   help="release-shaped data at fraction F of each release (ntu, humanact12, uestc: the "
+                   help="release-shaped data at fraction F of each release (ntu, humanact12, uestc, h36m: the "
                         "release's names, class shares, lengths and body counts; docs/scale.md)")
     p.set_defaults(func=cmd_synth)
 

@@ -65,3 +65,17 @@ def test_bank_windows_are_distinct_and_start_at_the_origin():
     np.testing.assert_allclose(a.root[:, 0, [0, 2]], 0.0)
     with pytest.raises(ValueError, match="frames must be 1..300"):
         mo.bank_window("walk", 301, 20.0, rng)
+
+
+def test_synth_scale_h36m_writes_release_length_takes_the_reader_parses(tmp_path):
+    from stages.readers.h36m import parse_expmap_text
+    from stages.synth.h36m_writer import RELEASE_FRAMES, RELEASE_TAKES
+
+    out = mp("synth", "--out", str(tmp_path), "--scale", "0.02", "--sources", "h36m").stdout
+    assert "h36m: " in out and "MB/s" in out
+    takes = sorted((tmp_path / "h36m" / "dataset").glob("S*/*.txt"))
+    assert len(takes) == round(0.02 * RELEASE_TAKES)
+    assert len(list((tmp_path / "h36m").glob("S*/MyPoseFeatures/D3_Positions/*.cdf"))) == len(takes)
+    for take in takes:
+        rows = parse_expmap_text(take.read_bytes(), take.name)
+        assert RELEASE_FRAMES[0] <= rows.shape[0] < RELEASE_FRAMES[1] and rows.shape[1] == 99

@@ -195,12 +195,28 @@ def _plan(n_clips: int, rng: np.random.Generator) -> list[tuple[str, str, int]]:
     return (list(_FIRST_TAKES) + rest)[:n_clips]
 
 
-def synth_h36m(root: Path, n_clips: int, seed: int) -> dict[str, Any]:
+RELEASE_TAKES = 210  # 7 subjects x 15 actions x 2 sub-takes
+RELEASE_FRAMES = (1000, 5001)  # [I] frames per take at 50 fps (20 s to 100 s), uniform
+
+
+def synth_h36m_release(root: Path, scale: float, seed: int = 0) -> dict[str, Any]:
+    """``motionpipe synth --scale F --sources h36m``: ``round(F * 210)`` of the release's takes at
+    release-like lengths, in the same three layouts as :func:`synth_h36m`."""
+    if not 0 < scale <= 1:
+        raise ValueError(f"--scale must be in (0, 1], got {scale}")
+    info = synth_h36m(root, max(1, round(scale * RELEASE_TAKES)), seed, frames=RELEASE_FRAMES)
+    base = Path(root) / "h36m"
+    info["bytes"] = sum(p.stat().st_size for p in base.rglob("*") if p.is_file())
+    return {k: v for k, v in info.items() if not isinstance(v, list)}
+
+
+def synth_h36m(root: Path, n_clips: int, seed: int, frames: tuple[int, int] = (100, 201)) -> dict[str, Any]:
     """Write, for ``n_clips`` takes, ``root/h36m/dataset/S*/<action>_<n>.txt``,
     ``root/h36m/S*/MyPoseFeatures/D3_Positions/<official name>.cdf`` (the exp-map rows' correct FK,
     as parsed back from the text, in the world of :func:`internal_to_world_mm`) and
     ``root/h36m/data_3d_h36m.npz`` (the same positions in metres, VideoPose3D's renames and drop
-    applied). The same seed gives the same bytes."""
+    applied). Each take has ``frames[0]`` to ``frames[1] - 1`` frames. The same seed gives the same
+    bytes."""
     from stages.readers.h36m import correct_fk
 
     rng = np.random.default_rng(seed)
@@ -208,8 +224,7 @@ def synth_h36m(root: Path, n_clips: int, seed: int) -> dict[str, Any]:
     videopose3d: dict[str, dict[str, np.ndarray]] = {}
     clips, dropped = [], []
     for subject, action, sub in _plan(n_clips, rng):
-        frames = int(rng.integers(100, 201))
-        text = expmap_text(expmap_motion(action, frames, rng))
+        text = expmap_text(expmap_motion(action, int(rng.integers(*frames)), rng))
         txt = base / "dataset" / subject / f"{action}_{sub}.txt"
         txt.parent.mkdir(parents=True, exist_ok=True)
         txt.write_bytes(text)
