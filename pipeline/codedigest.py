@@ -61,14 +61,11 @@ def _parse(path: Path) -> tuple[str, Imports]:
     hit = _parse_cache.get(cache_key)
     stored = session["disk"].get(str(path)) if session is not None else None
     if hit is None and stored is not None and (stored["mtime_ns"], stored["size"]) == (st.st_mtime_ns, st.st_size):
-        hit = (stored["digest"], [(lv, m, list(n)) for lv, m, n in stored["imports"]])
+        hit = _stored_result(stored)
     if hit is None:
         raw = path.read_bytes()
         raw_sha = hashlib.sha256(raw).hexdigest()
-        if stored is not None and stored["sha256"] == raw_sha:
-            hit = (stored["digest"], [(lv, m, list(n)) for lv, m, n in stored["imports"]])
-        else:
-            hit = _digest_source(raw, path)
+        hit = _stored_result(stored) if stored is not None and stored["sha256"] == raw_sha else _digest_source(raw, path)
         if session is not None:
             session["disk"][str(path)] = {"mtime_ns": st.st_mtime_ns, "size": st.st_size, "sha256": raw_sha,
                                           "digest": hit[0], "imports": hit[1]}
@@ -77,6 +74,11 @@ def _parse(path: Path) -> tuple[str, Imports]:
     if session is not None:
         session["seen"][str(path)] = hit
     return hit
+
+
+def _stored_result(stored: dict[str, Any]) -> tuple[str, Imports]:
+    """A cache-file entry as ``_parse`` returns it (JSON turned the import tuples into lists)."""
+    return stored["digest"], [(level, module, list(names)) for level, module, names in stored["imports"]]
 
 
 def _digest_source(raw: bytes, path: Path) -> tuple[str, Imports]:

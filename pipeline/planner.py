@@ -46,6 +46,11 @@ class Availability:
     empty_reason: str = ""  # why it has no clips, when it has none (for the error of a global reader)
     _source_digests: dict[str, str] | None = None
 
+    @classmethod
+    def idle(cls, sources: frozenset[str], is_source: bool = False) -> "Availability":
+        """What an unconfigured source, or a stage it leaves with nothing to do, offers: no clips."""
+        return cls(is_source=is_source, absent=sources, empty_reason=not_configured(sources))
+
     def root(self, clip: str) -> str:
         return self.roots.get(clip, clip)
 

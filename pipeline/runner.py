@@ -39,6 +39,9 @@ from .worker import Batch, Item, ItemResult, run_batch
 from .workspace import Workspace
 
 
+STOPPED = "run stopped (--fail-fast)"  # the skip note of stages a --fail-fast run never reached
+
+
 @dataclass
 class RunOptions:
     dag: str | None = None
@@ -173,7 +176,7 @@ class Runner:
             selected = dag.upstream(self.opt.stages) if self.opt.stages else dag.stages
             for st in selected:
                 if self.stop:
-                    summaries.append(StageSummary(st.name, skipped="run stopped (--fail-fast)"))
+                    summaries.append(StageSummary(st.name, skipped=STOPPED))
                     continue
                 t0 = time.perf_counter()
                 with paused_gc():
@@ -200,14 +203,14 @@ class Runner:
     def _record_stages(self, run_id: int, summaries: list[StageSummary]) -> None:
         """Every stage's counts and note of this run, in one transaction (not one per stage)."""
         self.manifest.record_stages(run_id, [(s.stage, s.executed, s.cached, s.fresh, s.failed, s.seconds, s.note)
-                                             for s in summaries if not s.skipped.startswith("run stopped")])
+                                             for s in summaries if s.skipped != STOPPED])
 
     def _availability(self, plan: StagePlan, manifest: Manifest,
                       upstream: dict[str, Availability]) -> Availability:
         """What an executed stage offers downstream: its committed outputs, and why others are missing."""
         st = plan.stage
         if plan.idle:
-            return Availability(absent=plan.idle, empty_reason=not_configured(plan.idle))
+            return Availability.idle(plan.idle)
         out = Availability(digests=manifest.outputs(st.name))
         children = dict(manifest.output_units(st.name)) if st.expand else {}
         out.roots = derived_roots(st, upstream, children)

@@ -22,8 +22,7 @@ from .errors import ConfigError
 from .keys import StaticKey, static_key
 from .manifest import Manifest
 from .params import bind_params
-from .planner import (PENDING, Availability, Planner, StagePlan, derived_roots, empty_reason, not_configured,
-                      paused_gc)
+from .planner import PENDING, Availability, Planner, StagePlan, derived_roots, empty_reason, paused_gc
 from .sources import ScanResult, scan_source
 
 
@@ -174,8 +173,7 @@ class Workspace:
             source = dag.sources[name]
             if name not in self.config.sources:
                 avail[name] = (Availability(is_source=True, supplementary=True) if source.supplementary else
-                               Availability(is_source=True, absent=frozenset({name}),
-                                            empty_reason=not_configured([name])))
+                               Availability.idle(frozenset({name}), is_source=True))
                 continue
             avail[name] = Availability(files=scan.files, is_source=True)
             if not scan.files:
@@ -187,7 +185,7 @@ class Workspace:
 def stage_availability(plan: StagePlan, upstream: dict[str, Availability]) -> Availability:
     """What a planned (not executed) stage will offer downstream: pending digests for stale units."""
     if plan.idle:
-        return Availability(absent=plan.idle, empty_reason=not_configured(plan.idle))
+        return Availability.idle(plan.idle)
     out = Availability(digests=dict(plan.fresh_outputs))
     children = dict(plan.fresh_parents)
     for u in plan.units:

@@ -44,8 +44,9 @@ def export_clips(ws: Any) -> tuple[list[dict], Any, Any, dict[str, list[str]]]:
     texts = ws.read_outputs("humanml3d_joints")
     stats = ws.read_outputs("hml_stats")
     if not features or GLOBAL_UNIT not in stats:
-        if ws.stage_note("hml_stats"):
-            raise InputError(f"no HumanML3D features in this workspace: hml_stats had {ws.stage_note('hml_stats')}")
+        note = ws.stage_note("hml_stats")
+        if note:
+            raise InputError(f"no HumanML3D features in this workspace: hml_stats had {note}")
         raise InputError("no HumanML3D features in this workspace yet: run 'motionpipe run --dag humanml3d' first")
     clips, splits = [], {"train": [], "val": [], "test": []}
     for clip_id in features:

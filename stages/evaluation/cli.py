@@ -50,8 +50,9 @@ def _stage_record(args: argparse.Namespace, stage: str, what: str, hint: str, fi
         record = outputs["*"] if "*" in outputs else None
     except MotionpipeError as exc:
         raise InputError(f"eval: {what} {stage!r}: {exc}") from None
-    if record is None and ws.stage_note(stage):
-        raise InputError(f"eval: {what} {stage!r}: {ws.stage_note(stage)}")
+    note = ws.stage_note(stage) if record is None else ""
+    if note:
+        raise InputError(f"eval: {what} {stage!r}: {note}")
     if record is None:
         raise InputError(f"eval: {what} {stage!r}: {'no such file, and ' if file_too else ''}no output of a "
                          f"stage {stage!r} in this workspace ({hint})")

@@ -54,9 +54,9 @@ def export_actor_pickle(ws: Any, view: str, out: Path, split: str | None = None,
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
     samples = ws.read_outputs(f"{view}_samples")
-    if not samples and ws.stage_note(f"{view}_samples"):
-        raise ValueError(f"no samples of view {view!r} in this workspace: {view}_samples had "
-                         f"{ws.stage_note(f'{view}_samples')}")
+    note = ws.stage_note(f"{view}_samples") if not samples else ""
+    if note:
+        raise ValueError(f"no samples of view {view!r} in this workspace: {view}_samples had {note}")
     if not samples:
         hint = f"'motionpipe run --dag {dag}'" if dag else "its DAG"
         raise ValueError(f"no samples of view {view!r} in this workspace (stage {view}_samples is empty): "

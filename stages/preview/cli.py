@@ -52,8 +52,9 @@ def find_clip(ws: Any, clip_id: str, stage: str | None = None) -> tuple[str, dic
     finally:
         manifest.close()
     if stage and not known[stage]:
-        if ws.stage_note(stage):
-            raise InputError(f"stage {stage!r} has no outputs in {ws.config.path}: {ws.stage_note(stage)}")
+        note = ws.stage_note(stage)
+        if note:
+            raise InputError(f"stage {stage!r} has no outputs in {ws.config.path}: {note}")
         raise InputError(f"stage {stage!r} has no outputs in {ws.config.path} (run it first, or check the name)")
     every = sorted({c for ids in known.values() for c in ids})
     close = difflib.get_close_matches(clip_id, every, n=5, cutoff=0.5)
