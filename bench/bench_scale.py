@@ -58,18 +58,10 @@ path = "raw/h36m"
 
 def params_toml(steps: int) -> str:
     """The demo's training/evaluation tables with ``steps`` steps and one seed."""
-    sys.path.insert(0, str(REPO))
-    from dags.all import EXAMPLE_PARAMS
+    from dags.all import short_params
     from pipeline.scaffold import params_tables
 
-    tables = {}
-    for stage, table in EXAMPLE_PARAMS.items():
-        table = dict(table)
-        for key, value in (("max_steps", steps), ("seeds", 1), ("repeats", 1)):
-            if key in table:
-                table[key] = value
-        tables[stage] = table
-    return params_tables(tables)
+    return params_tables(short_params(steps))
 
 
 class PeakRss:

@@ -100,6 +100,15 @@ def demo_params(graph: Dag) -> dict[str, dict[str, object]]:
 EXAMPLE_PARAMS = demo_params(dag)
 
 
+def short_params(steps: int = 3) -> dict[str, dict[str, object]]:
+    """:data:`EXAMPLE_PARAMS` with ``steps`` training steps and one evaluation seed / repeat: what
+    the single-source tests and the release-size rehearsal (bench/bench_scale.py) run, to measure
+    the data path rather than training."""
+    short = {"max_steps": steps, "seeds": 1, "repeats": 1}
+    return {stage: {key: short.get(key, value) for key, value in table.items()}
+            for stage, table in EXAMPLE_PARAMS.items()}
+
+
 DEMO_CLIPS = 16  # per source; from 16 on, the NTU-Xpose train split has the 2+ clips a FID needs
 
 

@@ -68,17 +68,10 @@ def raw(tmp_path_factory) -> Path:
 
 def small_params() -> str:
     """The demo's training/evaluation tables, with a few steps and one seed."""
-    from dags.all import EXAMPLE_PARAMS
+    from dags.all import short_params
     from pipeline.scaffold import params_tables
 
-    tables = {}
-    for stage, table in EXAMPLE_PARAMS.items():
-        table = dict(table)
-        for key, value in (("max_steps", 3), ("seeds", 1), ("repeats", 1)):
-            if key in table:
-                table[key] = value
-        tables[stage] = table
-    return params_tables(tables)
+    return params_tables(short_params(3))
 
 
 def workspace(root: Path, raw: Path, sources: dict[str, str]) -> Path:

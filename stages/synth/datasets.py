@@ -48,6 +48,19 @@ def smpl_to_spin49(joints: np.ndarray) -> np.ndarray:
     return out
 
 
+def release_count(scale: float, total: int) -> int:
+    """How many of a release's ``total`` items ``synth --scale`` writes: ``round(scale * total)``,
+    at least one; ``scale`` must be in (0, 1]."""
+    if not 0 < scale <= 1:
+        raise ValueError(f"--scale must be in (0, 1], got {scale}")
+    return max(1, round(scale * total))
+
+
+def release_subset(scale: float, total: int, rng: np.random.Generator) -> np.ndarray:
+    """Sorted indices of a seeded random :func:`release_count` of a release's ``total`` items."""
+    return np.sort(rng.permutation(total)[:release_count(scale, total)])
+
+
 def _clip_plan(n_clips: int, actions: tuple[str, ...], rng: np.random.Generator) -> list[tuple[str, int, int]]:
     """(action, frames, seed) per clip: actions cycle so every class appears."""
     return [(actions[i % len(actions)], int(rng.integers(60, 121)), int(rng.integers(2**31)))

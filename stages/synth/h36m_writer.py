@@ -25,6 +25,7 @@ import numpy as np
 
 from stages.readers.h36m import ACTIONS, FPS, NUM_COLUMNS, NUM_JOINTS, SPLITS, parse_expmap_text
 from stages.readers.h36m_positions import (VIDEOPOSE3D_DROPPED, d3_file_stem, parse_take, videopose3d_key)
+from stages.synth.datasets import release_count
 
 __all__ = [
     "CONSTANT_COLUMNS", "INTERNAL_TO_WORLD", "ROOT_HEIGHT_MM", "expmap_text", "write_expmap_txt",
@@ -202,9 +203,7 @@ RELEASE_FRAMES = (1000, 5001)  # [I] frames per take at 50 fps (20 s to 100 s), 
 def synth_h36m_release(root: Path, scale: float, seed: int = 0) -> dict[str, Any]:
     """``motionpipe synth --scale F --sources h36m``: ``round(F * 210)`` of the release's takes at
     release-like lengths, in the same three layouts as :func:`synth_h36m`."""
-    if not 0 < scale <= 1:
-        raise ValueError(f"--scale must be in (0, 1], got {scale}")
-    info = synth_h36m(root, max(1, round(scale * RELEASE_TAKES)), seed, frames=RELEASE_FRAMES)
+    info = synth_h36m(root, release_count(scale, RELEASE_TAKES), seed, frames=RELEASE_FRAMES)
     base = Path(root) / "h36m"
     info["bytes"] = sum(p.stat().st_size for p in base.rglob("*") if p.is_file())
     return {k: v for k, v in info.items() if not isinstance(v, list)}

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from stages.synth import motion as mo
+from stages.synth.datasets import release_subset
 
 RELEASE_CLIPS = 1191
 # Fine-class counts of the 1,191 release names (sources.md §2.1 [V]).
@@ -35,11 +36,8 @@ KIND = {1: "arm_raise", 2: "walk", 3: "walk", 4: "jump", 5: "wave", 6: "arm_rais
 
 def chosen_actions(scale: float, seed: int) -> list[int]:
     """The fine action code of every clip written at fraction ``scale`` (release order kept)."""
-    if not 0 < scale <= 1:
-        raise ValueError(f"--scale must be in (0, 1], got {scale}")
     release = [code for code, count in FINE_COUNTS.items() for _ in range(count)]
-    keep = np.sort(np.random.default_rng(seed).permutation(RELEASE_CLIPS)[:max(1, round(scale * RELEASE_CLIPS))])
-    return [release[i] for i in keep]
+    return [release[i] for i in release_subset(scale, RELEASE_CLIPS, np.random.default_rng(seed))]
 
 
 def synth_humanact12_release(root: Path, scale: float, seed: int = 0) -> dict[str, Any]:

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from stages.synth import motion as mo
+from stages.synth.datasets import release_subset
 from stages.synth.ntu_dataset import NTU_ACTION, smpl_to_kinect25
 from stages.synth.ntu_writer import LEAF_JOINTS, NUM_JOINTS, format_number, project
 
@@ -65,13 +66,10 @@ def release_names() -> list[str]:
 
 def chosen_samples(scale: float, seed: int = 0) -> tuple[list[str], list[str]]:
     """(names to write, names listed as missing) at fraction ``scale`` of the release, sorted."""
-    if not 0 < scale <= 1:
-        raise ValueError(f"--scale must be in (0, 1], got {scale}")
     names = release_names()
     rng = np.random.default_rng(seed)
-    count = max(1, round(scale * RELEASE_SAMPLES))
-    picked = sorted(names[i] for i in rng.permutation(RELEASE_SAMPLES)[:count])
-    n_missing = round(count * RELEASE_MISSING / RELEASE_SAMPLES)
+    picked = sorted(names[i] for i in release_subset(scale, RELEASE_SAMPLES, rng))
+    n_missing = round(len(picked) * RELEASE_MISSING / RELEASE_SAMPLES)
     missing = set(rng.choice(picked, size=n_missing, replace=False).tolist()) if n_missing else set()
     return [n for n in picked if n not in missing], sorted(missing)
 

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from stages.synth import motion as mo
+from stages.synth.datasets import release_subset, smpl_to_spin49
 
 RELEASE_VIDEOS = 25_600
 ACTIONS, VIEWS, SIDES, SUBJECTS_PER_CELL, SUBJECTS = 40, 8, 2, 40, 118
@@ -38,16 +39,13 @@ def release_cells() -> list[tuple[int, int, int, int]]:
 def synth_uestc_release(root: Path, scale: float, seed: int = 0) -> dict[str, Any]:
     """``root/uestc``: ``vibe_cache_refined.pkl`` and ``info/*.txt`` for the chosen videos."""
     from stages.readers.uestc import FPS
-    from stages.synth.datasets import smpl_to_spin49
     from stages.synth.uestc_writer import sorted_by_name, write_uestc_actor
 
-    if not 0 < scale <= 1:
-        raise ValueError(f"--scale must be in (0, 1], got {scale}")
     cells = release_cells()
-    keep = np.random.default_rng(seed).permutation(RELEASE_VIDEOS)[:max(1, round(scale * RELEASE_VIDEOS))]
+    keep = release_subset(scale, RELEASE_VIDEOS, np.random.default_rng(seed))
     rng = np.random.default_rng([seed, 40])
     videos = []
-    for i in np.sort(keep):
+    for i in keep:
         action, view, subject, side = cells[int(i)]
         frames = int(np.clip(np.round(rng.lognormal(np.log(90.0), 0.45)), 40, 300))
         m = mo.bank_window(mo.SINGLE_ACTIONS[action % len(mo.SINGLE_ACTIONS)], frames, FPS, rng)
