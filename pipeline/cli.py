@@ -239,6 +239,25 @@ def cmd_quarantine(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_notices(args: argparse.Namespace) -> int:
+    ws = _workspace(args)
+    m = ws.manifest(readonly=True)
+    try:
+        run_id, rows = m.notices(args.run, args.stage)
+    finally:
+        m.close()
+    if args.json:
+        _print_json({"run_id": run_id, "notices": [{"stage": s, "unit": u, "text": t} for s, u, t in rows]})
+        return 0
+    if not rows:
+        print("no notices" + (f" in run {args.run}" if args.run is not None else ""))
+        return 0
+    print(f"run {run_id}: {len(rows)} notices")
+    for stage, unit, text in rows:
+        print(f"  {stage} {unit}: {text}")
+    return 0
+
+
 # -- parser -------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="motionpipe", description="Incremental, reproducible 3D human-motion "
@@ -318,6 +337,12 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--stage", help="needed when the clip is quarantined in several stages")
     q.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_quarantine)
+
+    p = sub.add_parser("notices", help="every notice of a run (a run prints the first few of each stage)")
+    p.add_argument("--run", type=int, metavar="ID", help="default: the last run that had any")
+    p.add_argument("--stage", metavar="NAME", help="only this stage's notices")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_notices)
     add_plugin_commands(sub)
     return parser
 

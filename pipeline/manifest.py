@@ -70,6 +70,8 @@ CREATE TABLE IF NOT EXISTS source_files(
   inode INTEGER NOT NULL, digest TEXT NOT NULL, PRIMARY KEY(source, rel));
 CREATE INDEX IF NOT EXISTS source_files_digest ON source_files(digest);
 CREATE TABLE IF NOT EXISTS stage_notes(stage TEXT PRIMARY KEY, note TEXT NOT NULL, run_id INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS notices(run_id INTEGER NOT NULL, stage TEXT NOT NULL, unit TEXT NOT NULL, text TEXT NOT NULL);
+CREATE INDEX IF NOT EXISTS notices_run ON notices(run_id, stage);
 CREATE TABLE IF NOT EXISTS stage_state(
   stage TEXT PRIMARY KEY, static TEXT NOT NULL, inputs TEXT NOT NULL, clips TEXT NOT NULL,
   digests TEXT NOT NULL, parents TEXT NOT NULL, cas TEXT NOT NULL);
@@ -171,6 +173,23 @@ class Manifest:
             self.db.executemany("INSERT OR REPLACE INTO stage_notes VALUES(?,?,?)",
                                 [(row[0], row[6], run_id) for row in rows if row[6]])
             self.db.executemany("DELETE FROM stage_notes WHERE stage=?", [(row[0],) for row in rows if not row[6]])
+
+    def record_notices(self, run_id: int, stage: str, rows: list[tuple[str, str]]) -> None:
+        """Keep the ``pipeline.notice()`` messages of a batch, (unit, text) each, with the run."""
+        self.db.executemany("INSERT INTO notices VALUES(?,?,?,?)", [(run_id, stage, u, t) for u, t in rows])
+
+    def notices(self, run_id: int | None = None, stage: str | None = None) -> tuple[int | None, list[tuple[str, str, str]]]:
+        """(run id, [(stage, unit, text)]) of run ``run_id``, by default the last run that recorded a
+        notice (of ``stage``, when given); in the order they were recorded."""
+        where, args = ("stage=?", (stage,)) if stage else ("1", ())
+        try:
+            if run_id is None:
+                run_id = self.db.execute(f"SELECT max(run_id) FROM notices WHERE {where}", args).fetchone()[0]
+            rows = self.db.execute(f"SELECT stage, unit, text FROM notices WHERE run_id=? AND {where} ORDER BY rowid",
+                                   (run_id, *args)).fetchall()
+        except sqlite3.OperationalError:  # a read-only manifest written before notices were kept
+            return None, []
+        return run_id, rows
 
     def stage_notes(self) -> dict[str, str]:
         """stage -> its note from the last run that ran it (stages without one are absent)."""

@@ -63,20 +63,29 @@ class LineReporter(Reporter):
 
 
 class JsonReporter(Reporter):
-    """One JSON object per line on stderr (``--log-json``)."""
+    """One JSON object per line on stderr (``--log-json``): every start, end and message, and at
+    most one ``progress`` event (``done`` of ``total`` so far) per stage every ``every`` seconds."""
 
-    def __init__(self, stream: TextIO | None = None):
+    def __init__(self, stream: TextIO | None = None, every: float = 1.0):
         self.stream = stream or sys.stderr
+        self.every = every
+        self._state: dict[str, list[float]] = {}  # stage -> [total, done, last progress event]
 
     def _emit(self, **event: Any) -> None:
         event["time"] = time.time()
         print(json.dumps(event, sort_keys=True), file=self.stream, flush=True)
 
     def stage_start(self, stage: str, total: int, skipped: int) -> None:
+        self._state[stage] = [total, 0, time.monotonic()]
         self._emit(event="stage_start", stage=stage, total=total, up_to_date=skipped)
 
     def advance(self, stage: str, n: int) -> None:
-        self._emit(event="progress", stage=stage, done=n)
+        st = self._state.setdefault(stage, [0, 0, time.monotonic()])
+        st[1] += n
+        now = time.monotonic()
+        if now - st[2] >= self.every and st[1] < st[0]:
+            st[2] = now
+            self._emit(event="progress", stage=stage, done=int(st[1]), total=int(st[0]))
 
     def stage_end(self, stage: str, summary: dict[str, Any]) -> None:
         self._emit(event="stage_end", stage=stage, **summary)

@@ -40,6 +40,7 @@ from .workspace import Workspace
 
 
 STOPPED = "run stopped (--fail-fast)"  # the skip note of stages a --fail-fast run never reached
+NOTICE_LINES = 10  # notices printed per stage and run; the rest are counted (all kept, `motionpipe notices`)
 
 
 @dataclass
@@ -113,6 +114,7 @@ class Runner:
         self.failures: list[tuple[str, str, str]] = []
         self.stop = False
         self.recorded: set[str] = set()  # stages whose clean state this run recorded
+        self.notices_seen = 0  # notices of the stage being run (NOTICE_LINES of them are printed)
         self._executor: Executor | None = None
 
     # -- executor lifecycle ---------------------------------------------------------------
@@ -244,6 +246,7 @@ class Runner:
             summary.seconds = time.perf_counter() - t0
             return summary
         stale = plan.by_state("stale")
+        self.notices_seen = 0
         up_to_date = len(plan.fresh_units) + len(plan.by_state("fresh")) + len(plan.by_state("cached"))
         self.reporter.stage_start(st.name, len(stale), up_to_date)
         summary.fresh = len(plan.fresh_units)
@@ -274,6 +277,9 @@ class Runner:
             manifest.put_stage_state(st.name, plan.static.digest, plan.fingerprint, outputs, parents)
             self.recorded.add(st.name)
         summary.seconds = time.perf_counter() - t0
+        if self.notices_seen > NOTICE_LINES:
+            self.reporter.message(f"notice: {st.name}: {self.notices_seen - NOTICE_LINES} more notices not shown "
+                                  f"(motionpipe notices --stage {st.name})")
         self.reporter.stage_end(st.name, summary.counts())
         return summary
 
@@ -356,10 +362,14 @@ class Runner:
         with self.manifest:
             records: list[ActionRecord] = []
             claimed: dict[str, str] = {}  # children produced earlier in this batch
+            notices = [(res.unit, text) for res in results for text in res.notices]
+            if notices:
+                self.manifest.record_notices(self.run_id, st.name, notices)
+                for unit, text in notices[:max(0, NOTICE_LINES - self.notices_seen)]:
+                    self.reporter.message(f"notice: {st.name} {unit}: {text}")
+                self.notices_seen += len(notices)
             for res in results:
                 u = by_unit[res.unit]
-                for text in res.notices:
-                    self.reporter.message(f"notice: {st.name} {res.unit}: {text}")
                 clash = None
                 if st.expand and res.ok:
                     children = [c for c, *_ in res.outputs]
