@@ -112,7 +112,7 @@ def digest_session(cache_file: Path | None = None) -> Iterator[None]:
                 disk = loaded["files"]
         except (OSError, ValueError, KeyError, AttributeError):
             disk = {}  # missing or unreadable: rebuilt below
-    _session = {"disk": disk, "seen": {}, "resolved": {}, "digests": {}, "dirty": False}
+    _session = {"disk": disk, "seen": {}, "resolved": {}, "deps": {}, "digests": {}, "dirty": False}
     try:
         yield
     finally:
@@ -145,20 +145,32 @@ def code_root(module_name: str, module_file: str) -> Path:
 
 
 def _module_file(root: Path, dotted: str) -> Path | None:
+    """The file of module ``dotted`` under ``root`` (``a/b.py`` or ``a/b/__init__.py``), or None.
+    Looked up in folder listings read once per session, not by two stat calls per candidate."""
+    *packages, leaf = dotted.split(".")
+    folder = os.path.join(str(root), *packages)
+    if f"{leaf}.py" in _files_in(folder):
+        return Path(folder, f"{leaf}.py")
+    package = os.path.join(folder, leaf)
+    if "__init__.py" in _files_in(package):
+        return Path(package, "__init__.py")
+    return None
+
+
+def _files_in(folder: str) -> frozenset[str]:
+    """Names of the regular files in ``folder`` (empty when it is not one); memoised per session."""
     session = _session
+    key = folder
+    if session is not None and key in session["resolved"]:
+        return session["resolved"][key]
+    try:
+        with os.scandir(folder) as entries:
+            names = frozenset(e.name for e in entries if e.is_file())
+    except OSError:  # missing, or not a folder
+        names = frozenset()
     if session is not None:
-        key = (str(root), dotted)
-        if key in session["resolved"]:
-            return session["resolved"][key]
-    base = root.joinpath(*dotted.split("."))
-    found = None
-    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
-        if candidate.is_file():
-            found = candidate
-            break
-    if session is not None:
-        session["resolved"][key] = found
-    return found
+        session["resolved"][key] = names
+    return names
 
 
 def _package_of(module_name: str, is_package: bool) -> str:
@@ -204,31 +216,48 @@ def _code_digest(module_name: str, module_file: str, exclude: tuple[str, ...]) -
         if name in seen:
             continue
         seen.add(name)
-        digest, imports = _parse(path)
+        digest, deps = _direct_dependencies(name, path, root, own, exclude)
         files[path.relative_to(root).as_posix()] = digest
-        is_package = path.name == "__init__.py"
-        wanted: list[str] = []
-        parts = name.split(".")
-        wanted.extend(".".join(parts[:i]) for i in range(1, len(parts)))  # parent packages run on import
-        for level, module, names in imports:
-            if level:
-                package = _package_of(name, is_package).split(".") if _package_of(name, is_package) else []
-                base_parts = package[: len(package) - (level - 1)] if level > 1 else package
-                base = ".".join(base_parts + ([module] if module else []))
-            else:
-                base = module or ""
-            if base:
-                wanted.append(base)
-            wanted.extend(f"{base}.{n}" if base else n for n in names if n != "*")
-        for dotted in wanted:
-            top = dotted.split(".")[0]
-            if not dotted or top in exclude or dotted in seen or (top != own and _other_distribution(top, own, root)):
-                continue
-            found = _module_file(root, dotted)
-            if found is not None:
-                queue.append((dotted, found))
+        queue.extend(dep for dep in deps if dep[0] not in seen)
     files = dict(sorted(files.items()))
     return CodeDigest(digest=digest_json(files), files=files)
+
+
+def _direct_dependencies(name: str, path: Path, root: Path, own: str,
+                         exclude: tuple[str, ...]) -> tuple[str, list[tuple[str, Path]]]:
+    """(digest of ``path``, the in-tree modules its imports name): inside a session, worked out once
+    per module, however many stages' closures contain it."""
+    session = _session
+    key = (name, str(path), str(root), own, exclude)
+    if session is not None and key in session["deps"]:
+        return session["deps"][key]
+    digest, imports = _parse(path)
+    is_package = path.name == "__init__.py"
+    wanted: list[str] = []
+    parts = name.split(".")
+    wanted.extend(".".join(parts[:i]) for i in range(1, len(parts)))  # parent packages run on import
+    package = _package_of(name, is_package).split(".") if _package_of(name, is_package) else []
+    for level, module, names in imports:
+        if level:
+            base_parts = package[: len(package) - (level - 1)] if level > 1 else package
+            base = ".".join(base_parts + ([module] if module else []))
+        else:
+            base = module or ""
+        if base:
+            wanted.append(base)
+        wanted.extend(f"{base}.{n}" if base else n for n in names if n != "*")
+    deps: list[tuple[str, Path]] = []
+    for dotted in dict.fromkeys(wanted):
+        top = dotted.split(".")[0]
+        if not dotted or top in exclude or dotted == name or (top != own and _other_distribution(top, own, root)):
+            continue
+        found = _module_file(root, dotted)
+        if found is not None:
+            deps.append((dotted, found))
+    result = (digest, deps)
+    if session is not None:
+        session["deps"][key] = result
+    return result
 
 
 def changed_files(old: dict[str, str], new: dict[str, str]) -> list[str]:
