@@ -6,12 +6,13 @@ coordinator records them. Everything crossing the process boundary is plain data
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import threading
 import time
 import traceback
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
@@ -126,32 +127,50 @@ def _resolve(store: BlobStore, ref: Ref) -> Any:
     raise ValueError(f"unknown input reference {ref!r}")
 
 
-def _outputs(stage: Stage, unit: str, value: Any) -> list[tuple[str, Any]]:
+def _outputs(stage: Stage, unit: str, value: Any) -> Iterator[tuple[str, Any]]:
+    """(clip, value) pairs of a call's result. An expand stage returns a dict of child clip id ->
+    value, or an iterable of (child, value) pairs (a generator: each child is encoded and stored
+    before the next is made, so a stage over a whole release never holds every child at once)."""
     if not stage.expand:
-        return [(unit, value)]
-    if not isinstance(value, dict):
-        raise TypeError(f"expand stage {stage.name!r} must return a dict of child clip id -> value, "
-                        f"got {type(value).__name__}")
-    for child in value:
+        yield unit, value
+        return
+    if isinstance(value, dict):
+        pairs: Iterable[Any] = sorted(value.items())
+    elif isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+        raise TypeError(f"expand stage {stage.name!r} must return a dict of child clip id -> value or an "
+                        f"iterable of (child, value) pairs, got {type(value).__name__}")
+    else:
+        pairs = value
+    seen: set[str] = set()
+    for pair in pairs:
+        if not (isinstance(pair, tuple) and len(pair) == 2):
+            raise TypeError(f"expand stage {stage.name!r} yielded {type(pair).__name__}, not a (child, value) pair")
+        child = pair[0]
         if not isinstance(child, str) or not child or child == GLOBAL_UNIT:
             raise ValueError(f"expand stage {stage.name!r} returned an invalid child clip id {child!r}")
-    return sorted(value.items())
+        if child in seen:
+            raise ValueError(f"expand stage {stage.name!r} yielded child clip {child!r} twice")
+        seen.add(child)
+        yield pair
 
 
-def _call_collecting_notices(stage: Stage, kwargs: dict[str, Any]) -> tuple[Any, list[str]]:
-    """Call the stage; ``Notice`` warnings are collected, other warnings pass through."""
+@contextlib.contextmanager
+def _collecting_notices() -> Iterator[list[str]]:
+    """``Notice`` warnings raised inside the block are collected (also those of a generator the
+    block consumes); other warnings pass through."""
     import warnings
 
+    notices: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", Notice)
-        value = stage.func(**kwargs)
-    notices = []
-    for w in caught:
-        if issubclass(w.category, Notice):
-            notices.append(str(w.message))
-        else:
-            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-    return value, notices
+        try:
+            yield notices
+        finally:
+            for w in caught:
+                if issubclass(w.category, Notice):
+                    notices.append(str(w.message))
+                else:
+                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
 
 def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemResult:
@@ -164,15 +183,16 @@ def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemRes
             kwargs["clip_id"] = item.unit
         if "group_id" in stage.wants:
             kwargs["group_id"] = item.unit
-        value, notices = _call_collecting_notices(stage, kwargs)
         produced = []
-        for clip, out in _outputs(stage, item.unit, value):
-            stage.output.validate(out)
-            data, codec = encode(out)
-            digest = store.put(data)
-            faults.checkpoint("after_blob_write")
-            produced.append((clip, digest, len(data), codec))
-        return ItemResult(item.unit, item.key, True, time.perf_counter() - start, outputs=produced,
+        with _collecting_notices() as notices:
+            for clip, out in _outputs(stage, item.unit, stage.func(**kwargs)):
+                stage.output.validate(out)
+                data, codec = encode(out)
+                del out  # a generator's child can go before the next one is made
+                digest = store.put(data)
+                faults.checkpoint("after_blob_write")
+                produced.append((clip, digest, len(data), codec))
+        return ItemResult(item.unit, item.key, True, time.perf_counter() - start, outputs=sorted(produced),
                           notices=notices)
     except Exception as exc:  # a failing clip is quarantined, the run goes on
         return ItemResult(item.unit, item.key, False, time.perf_counter() - start,

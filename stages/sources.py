@@ -110,13 +110,14 @@ def _joints_from_model(record, model: dict):
                "classes": Input("uestc_classes")},
        output=CLIP_SCHEMA, expand=True)
 def uestc_clips(pickle: SourceFile, names: SourceFile, frames: SourceFile, classes: SourceFile) -> dict:
-    """The ACTOR UESTC release (pickle + info/*.txt, all four in the key): one clip per kept video."""
+    """The ACTOR UESTC release (pickle + info/*.txt, all four in the key): one clip per kept video,
+    yielded one at a time (the engine stores each before the next is made)."""
     import os
 
     from stages.readers.uestc import UESTCReader
 
     reader = UESTCReader(os.path.dirname(pickle.path), digest=pickle.digest)
-    return {rec.clip_id: rec.validate().to_record() for rec in reader}
+    return ((rec.clip_id, rec.validate().to_record()) for rec in reader)
 
 
 # -- Human3.6M --------------------------------------------------------------------------------
