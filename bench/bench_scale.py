@@ -5,11 +5,13 @@ the incremental commands users run, measured (docs/scale.md).
     .venv/bin/python bench/bench_scale.py --scale 0.1 --keep /data/rehearsal
 
 Sources: the release-shaped ones of ``motionpipe synth --scale`` (NTU-120, HumanAct12 with ACTOR's
-pickle, UESTC, Human3.6M so far; the others are left out of the workspace, so their stages have nothing to do). Training stages run the ``tiny``
+pickle, UESTC, Human3.6M, AMASS with BABEL and the HumanML3D index and texts, ExPose outputs of
+the NTU-X front views). Training stages run the ``tiny``
 presets for ``--steps`` steps: the rehearsal measures the data path, not training.
 
 Steps, each timed: synth; cold ``run``; no-op ``run``; ``plan``; one raw NTU file edited, then
-``run``; ``verify``; ``gc``. Printed: wall time per stage and in total, clips/s and MB/s of the
+``run``; one AMASS file edited, then ``run``; ``verify``; ``gc``; a changed parameter, ``run`` and
+``gc`` (what it frees). Printed: wall time per stage and in total, clips/s and MB/s of the
 source stage, peak RSS of the coordinator and of the largest worker, blob-store bytes and file
 count, manifest bytes, and the rerun count and wall time of the edit.
 """
@@ -27,12 +29,17 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 from _toy import REPO
 
-RELEASE_SHAPED = ("ntu", "humanact12", "uestc", "h36m")
+from stages.synth.amass_writer import write_npz_deterministic
+
+RELEASE_SHAPED = ("ntu", "humanact12", "uestc", "h36m", "amass", "babel", "humanml3d", "expose")
 # source stage -> the raw folder it reads (for its MB/s)
 SOURCE_STAGES = {"ntu_clip": "ntu", "humanact12_clip": "humanact12", "humanact12_actor_clips": "HumanAct12Poses",
-                 "uestc_clips": "uestc", "h36m_expmap_clip": "h36m/dataset"}
+                 "uestc_clips": "uestc", "h36m_expmap_clip": "h36m/dataset", "amass_clips": "amass",
+                 "babel_sequences": "babel", "hml_index_rows": "humanml3d",
+                 "ntu_expose_npz": "xpose/expose"}
 SOURCES_TOML = """[sources.ntu]
 path = "raw/ntu"
 [sources.humanact12]
@@ -53,6 +60,20 @@ path = "raw/h36m/dataset"
 path = "raw/h36m"
 [sources.h36m_videopose3d]
 path = "raw/h36m"
+[sources.amass]
+path = "raw/amass"
+[sources.babel]
+path = "raw/babel/babel_v1.0_release"
+[sources.babel_labels]
+path = "raw/babel"
+[sources.hml_index]
+path = "raw/humanml3d"
+[sources.hml_texts]
+path = "raw/humanml3d"
+[sources.hml_splits_files]
+path = "raw/humanml3d"
+[sources.expose]
+path = "raw/xpose/expose"
 """
 
 
@@ -197,9 +218,28 @@ def main() -> None:
         edit_s, edit, _ = motionpipe(ws, "run")
         print(f"one NTU file edited ({victim.name}): {edit_s:.2f} s, {edit.stdout.splitlines()[0]}")
 
+        amass = sorted((ws / "raw" / "amass").rglob("*_poses.npz"))
+        if amass:
+            victim = amass[len(amass) // 2]
+            with np.load(victim) as data:
+                arrays = {k: data[k] for k in data.files}
+            arrays["trans"] = arrays["trans"] + np.array([0.0, 0.0, 0.001])  # 1 mm higher: new bytes
+            write_npz_deterministic(victim, arrays)
+            edit_s, edit, _ = motionpipe(ws, "run")
+            print(f"one AMASS file edited ({victim.relative_to(ws / 'raw' / 'amass')}): {edit_s:.2f} s, "
+                  f"{edit.stdout.splitlines()[0]}")
+
         verify_s = motionpipe(ws, "verify")[0]
         gc_s, gc, _ = motionpipe(ws, "gc")
         print(f"verify: {verify_s:.1f} s; gc: {gc_s:.1f} s ({gc.stdout.strip()})")
+
+        # A changed parameter makes the old outputs unreachable; gc frees them.
+        with (ws / "pipeline.toml").open("a") as toml:
+            toml.write('[params.h36m_expmap_clip]\nfk = "martinez"\n')
+        param_s, param, _ = motionpipe(ws, "run")
+        gc_s, gc, _ = motionpipe(ws, "gc")
+        print(f"h36m_expmap_clip fk changed: run {param_s:.1f} s ({param.stdout.splitlines()[0]}); "
+              f"gc {gc_s:.1f} s ({gc.stdout.strip()})")
     finally:
         if not args.keep:
             shutil.rmtree(ws, ignore_errors=True)

@@ -1,9 +1,11 @@
-"""Release-shaped synthetic NTU-120 (`motionpipe synth --scale F --sources ntu`): MB/s of output.
+"""Release-shaped synthetic data (`motionpipe synth --scale F`): MB/s of output.
 
     .venv/bin/python bench/bench_synth.py --scale 0.01      # figures in docs/scale.md
 
-Prints the one-off setup (motion bank, token tables), the steady-state rate of the writer alone
-(one core), and the whole command's rate including setup and file writes.
+NTU-120: the one-off setup (motion bank, token tables), the steady-state rate of the writer alone
+(one core), and the whole command's rate including setup and file writes. AMASS + BABEL +
+HumanML3D: the writer run twice in one process (the first run pays the setup: long motion banks).
+ExPose (NTU-X front views): files/s and MB/s after the motion bank is made.
 """
 
 from __future__ import annotations
@@ -47,6 +49,29 @@ def main() -> None:
     print(f"synth --scale {args.scale}: {info['files']} files + {info['missing']} listed missing, "
           f"{info['bytes'] / 1e6:.0f} MB in {total:.1f} s = {info['bytes'] / total / 1e6:.1f} MB/s "
           f"(one process, after the setup above)")
+    from stages.synth.amass_release import synth_amass_release
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for run in ("first (with setup)", "second"):
+            t0 = time.perf_counter()
+            info = synth_amass_release(Path(tmp) / run[:5], args.scale, 0)
+            total = time.perf_counter() - t0
+            print(f"amass + babel + humanml3d, {run} run: {info['files']} AMASS files, {info['hml_rows']} index "
+                  f"rows, {info['bytes'] / 1e6:.0f} MB in {total:.1f} s = {info['bytes'] / total / 1e6:.1f} MB/s")
+
+    from stages.synth import ntu_release as nr
+    from stages.synth.xpose_release import NTU60_ACTIONS, synth_expose_release
+
+    for kind in sorted({nr._kind(a) for a in NTU60_ACTIONS}):  # once per process: the motion bank
+        for bank_seed in range(3):
+            nr.bank_motion(kind, bank_seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        info = synth_expose_release(Path(tmp), args.scale, 0)
+        total = time.perf_counter() - t0
+    print(f"expose (NTU-X front views): {info['samples']} samples, {info['files']} files, "
+          f"{info['bytes'] / 1e6:.0f} MB in {total:.1f} s = {info['files'] / total:.0f} files/s, "
+          f"{info['bytes'] / total / 1e6:.1f} MB/s (after the motion bank)")
 
 
 if __name__ == "__main__":

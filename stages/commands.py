@@ -234,7 +234,10 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
-RELEASE_SHAPED = ("ntu", "humanact12", "uestc", "h36m")  # sources `synth --scale` writes at release shape
+# Sources `synth --scale` writes at release shape, in writing order; amass, babel and humanml3d
+# are one writer (BABEL and the HumanML3D index annotate the AMASS files it writes).
+RELEASE_SHAPED = ("ntu", "humanact12", "uestc", "h36m", "amass", "babel", "humanml3d", "expose")
+_AMASS_FAMILY = ("amass", "babel", "humanml3d")
 
 
 def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
@@ -249,23 +252,35 @@ def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
     if args.quirks:
         raise InputError("synth --scale writes the release's shape (its missing-skeleton list included); "
                          "--quirks is for the --clips sets")
+    from stages.synth.amass_release import synth_amass_release
     from stages.synth.h36m_writer import synth_h36m_release
     from stages.synth.humanact12_release import synth_humanact12_release
     from stages.synth.ntu_release import synth_ntu_release
     from stages.synth.uestc_release import synth_uestc_release
+    from stages.synth.xpose_release import synth_expose_release
+
+    out = Path(args.out)
+
+    def amass_family(root: Path, scale: float, seed: int) -> dict:
+        # HumanML3D's index also lists the HumanAct12 clips written just before, when there are any.
+        names = sorted(p.name for p in (root / "humanact12").glob("*.npy")) if "humanact12" in sources else []
+        return synth_amass_release(root, scale, seed, humanact12_names=names)
 
     writers = {"ntu": synth_ntu_release, "humanact12": synth_humanact12_release, "uestc": synth_uestc_release,
-               "h36m": synth_h36m_release}
-    for source in RELEASE_SHAPED:
-        if source not in sources:
-            continue
+               "h36m": synth_h36m_release, "amass": amass_family, "expose": synth_expose_release}
+    wanted = [s for s in RELEASE_SHAPED if s in sources]
+    if any(s in _AMASS_FAMILY for s in wanted):
+        wanted = [s for s in wanted if s not in _AMASS_FAMILY] + ["amass"]
+    for source in wanted:
         start = time.perf_counter()
         try:
-            info = writers[source](Path(args.out), args.scale, args.seed)
+            info = writers[source](out, args.scale, args.seed)
         except ValueError as exc:
             raise InputError(str(exc)) from None
         rate = info["bytes"] / max(time.perf_counter() - start, 1e-9) / 1e6
-        print(f"{source}: " + ", ".join(f"{k}={v}" for k, v in info.items()) + f" ({rate:.1f} MB/s)")
+        label = {"amass": "amass + babel + humanml3d", "expose": "expose (of the ntu names at this scale)"}.get(
+            source, source)
+        print(f"{label}: " + ", ".join(f"{k}={v}" for k, v in info.items()) + f" ({rate:.1f} MB/s)")
     return 0
 
 

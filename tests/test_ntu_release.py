@@ -85,8 +85,9 @@ def test_synth_scale_writes_the_chosen_files_and_the_missing_list(tmp_path):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--scale", "0.01"], "release-shaped data exists for ntu, humanact12, uestc, h36m so far"),
-    (["--scale", "0.01", "--sources", "ntu", "amass"], "asked for amass"),
+    (["--scale", "0.01"], "release-shaped data exists for ntu, humanact12, uestc, h36m, amass, babel, humanml3d, "
+                          "expose so far"),
+    (["--scale", "0.01", "--sources", "ntu", "xpose"], "asked for xpose"),
     (["--scale", "0", "--sources", "ntu"], "--scale must be in (0, 1]"),
     (["--scale", "1.5", "--sources", "ntu"], "--scale must be in (0, 1]"),
     (["--scale", "0.01", "--sources", "ntu", "--quirks"], "--quirks is for the --clips sets"),

@@ -79,3 +79,16 @@ def test_synth_scale_h36m_writes_release_length_takes_the_reader_parses(tmp_path
     for take in takes:
         rows = parse_expmap_text(take.read_bytes(), take.name)
         assert RELEASE_FRAMES[0] <= rows.shape[0] < RELEASE_FRAMES[1] and rows.shape[1] == 99
+
+
+def test_synth_scale_amass_family_indexes_the_humanact12_clips_written_with_it(tmp_path):
+    from stages.readers import humanml3d as hm
+
+    out = mp("synth", "--out", str(tmp_path), "--scale", "0.002", "--sources", "humanact12", "humanml3d").stdout
+    assert "amass + babel + humanml3d: folder=" in out and "files=25," in out  # one writer for the three
+    assert (tmp_path / "babel" / "babel_v1.0_release" / "train.json").is_file()
+    rows = [r for r in hm.parse_index_csv((tmp_path / "humanml3d" / "index.csv").read_bytes(), "index.csv")]
+    humanact12 = sorted(r.source_path.rsplit("/", 1)[1] for r in rows if "humanact12" in r.source_path)
+    assert humanact12 == sorted(p.name for p in (tmp_path / "humanact12").glob("*.npy"))
+    assert len(humanact12) == round(0.002 * 1191)
+

@@ -107,24 +107,37 @@ def _text_file(action: str, frames: int | None, rng: np.random.Generator) -> tup
     return "".join(lines), "".join(mirrored)
 
 
-def _amass_rows(clip: dict[str, Any], first: bool, rng: np.random.Generator) -> list[dict[str, Any]]:
-    """Index rows for one AMASS clip: crops inside its trimmed 20-fps length ([] if too short or
-    not an SMPL+H G file)."""
+def _trimmed(clip: dict[str, Any]) -> tuple[str, int] | None:
+    """(rel, 20-fps length after the lead-in trim) of one AMASS clip; None for an SMPL-X G file."""
     rel = normalise_relative(str(clip["rel"]), f"amass clip {clip['rel']!r}")
     if not rel.endswith(".npz"):
         raise ValueError(f"amass clip {rel!r}: expected a path ending in .npz")
     if clip.get("layout") == "smplx" or rel.endswith("_stageii.npz"):
-        return []  # HumanML3D is built on the SMPL+H G files only
+        return None  # HumanML3D is built on the SMPL+H G files only
     dataset = rel.split("/")[0]
     if clip.get("dataset", dataset) != dataset:
         raise ValueError(f"amass clip {rel!r}: dataset {clip['dataset']!r} is not the path's first folder")
     frames_20 = len(range(0, int(clip["frames"]), hm.downsample_step(clip["fps"], f"amass clip {rel!r}")))
-    trimmed = frames_20 - hm.lead_in_frames(dataset)
+    return rel, frames_20 - hm.lead_in_frames(dataset)
+
+
+def _amass_rows(clip: dict[str, Any], first: bool, rng: np.random.Generator,
+                extra: float | None = None) -> list[dict[str, Any]]:
+    """Index rows for one AMASS clip: crops inside its trimmed 20-fps length ([] if too short or
+    not an SMPL+H G file). ``extra`` None: 2 crops for the first clip, else 1-3; otherwise
+    1 + ``extra`` crops on average (the fraction drawn)."""
+    trimmed_clip = _trimmed(clip)
+    if trimmed_clip is None:
+        return []
+    rel, trimmed = trimmed_clip
     # One joint frame more than the loaders' 40-row minimum: the features have T - 1 rows.
     shortest, longest = _CROP_FRAMES[0] + 1, min(trimmed, _CROP_FRAMES[1])
     if trimmed < shortest:
         return []
-    count = 2 if first else int(rng.integers(1, 4))
+    if extra is None:
+        count = 2 if first else int(rng.integers(1, 4))
+    else:
+        count = 1 + int(extra) + int(rng.random() < extra - int(extra))
     rows = []
     for _ in range(count):
         length = int(rng.integers(shortest, longest + 1))
@@ -134,24 +147,37 @@ def _amass_rows(clip: dict[str, Any], first: bool, rng: np.random.Generator) -> 
     return rows
 
 
+def _extra_crops(clips: list[dict[str, Any]], amass_rows: int) -> float:
+    """Mean crops beyond the first per usable clip (0..2) that make about ``amass_rows`` rows."""
+    usable = 0
+    for clip in clips:
+        trimmed_clip = _trimmed(clip)
+        usable += trimmed_clip is not None and trimmed_clip[1] >= _CROP_FRAMES[0] + 1
+    return min(max((amass_rows - usable) / usable, 0.0), 2.0) if usable else 0.0
+
+
 def _write(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(text.encode("utf-8"))
 
 
 def synth_humanml3d(root: Path, amass_clips: list[dict[str, Any]], humanact12_names: list[str],
-                    seed: int) -> dict[str, Any]:
+                    seed: int, amass_rows: int | None = None) -> dict[str, Any]:
     """Write ``root/humanml3d/`` (index.csv, texts/, split files) for the given AMASS clips (dicts
     with ``rel`` like ``CMU/01/01_01_poses.npz``, raw ``fps``, raw ``frames``, ``dataset``,
     ``action``, optional ``layout``) and HumanAct12 raw file names. SMPL-X G clips (``layout``
     "smplx" or ``*_stageii.npz``: HumanML3D uses SMPL+H G only) and clips too short for a 2-frame
-    crop after the lead-in trim get no row (listed under ``skipped``). Same inputs and seed, same
-    bytes."""
+    crop after the lead-in trim get no row (listed under ``skipped``). Each other clip gets 1-3
+    crops (2 for the first); with ``amass_rows``, 1 or more crops each so that the AMASS rows come
+    to about ``amass_rows`` (at least one per usable clip, at most three). Same inputs and seed,
+    same bytes."""
     rng = np.random.default_rng(seed)
     rows: list[dict[str, Any]] = []
     skipped: list[str] = []
-    for clip in sorted(amass_clips, key=lambda c: str(c["rel"])):
-        clip_rows = _amass_rows(clip, first=not rows, rng=rng)
+    clips = sorted(amass_clips, key=lambda c: str(c["rel"]))
+    extra = None if amass_rows is None else _extra_crops(clips, amass_rows)
+    for clip in clips:
+        clip_rows = _amass_rows(clip, first=not rows, rng=rng, extra=extra)
         if not clip_rows:
             skipped.append(str(clip["rel"]))
         rows += clip_rows

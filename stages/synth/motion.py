@@ -182,3 +182,98 @@ def bank_window(action: str, frames: int, fps: float, rng: np.random.Generator) 
     joints = bank.joints[:, cut] + shift + rng.normal(scale=5e-4, size=(bank.joints.shape[0], frames, 24, 3))
     axis_angle = bank.axis_angle[:, cut] + rng.normal(scale=np.deg2rad(0.1), size=(bank.axis_angle.shape[0], frames, 24, 3))
     return Motion(action=action, fps=fps, axis_angle=axis_angle, root=root, joints=joints.astype(np.float32))
+
+
+# -- windows of any length at any frame rate (release-size AMASS) ---------------------------------
+LONG_BANK_FPS = 20.0  # the long bank clips' rate; windows are resampled from it
+LONG_BANK_SECONDS = 96.0  # each long bank clip
+LONG_BANK_SEEDS = 3  # long bank clips per action
+LONG_WINDOW_MAX_SECONDS = 80.0  # the longest window :func:`long_window` cuts (speed jitter included)
+_SEGMENT_FRAMES = (60, 161)  # 3-8 s generated segments, joined into a long bank clip
+_BLEND_FRAMES = 10  # 0.5 s at 20 fps: each segment's start eased in from the previous segment's end
+_SPEED = (0.9, 1.1)
+
+
+@functools.lru_cache(maxsize=None)
+def _long_bank(action: str, seed: int) -> Motion:
+    """A :data:`LONG_BANK_SECONDS` clip of ``action`` at 20 fps: 3-8 s segments of the action's
+    curves (as :func:`generate` draws them: base pose, action, tremor) joined end to end, the
+    root's ground position carried on and the first 0.5 s of each segment eased in from the
+    previous end pose; one stature and a single forward-kinematics pass for the whole clip."""
+    from schemas.kinematics import forward_kinematics
+    from schemas.rotations import axis_angle_to_matrix
+    from schemas.skeletons import SMPL_24
+    from stages.body_models import default_rest_offsets
+
+    if action not in SINGLE_ACTIONS:
+        raise ValueError(f"long bank clips exist for single-person actions ({', '.join(SINGLE_ACTIONS)}), "
+                         f"got {action!r}")
+    rng = np.random.default_rng([seed, SINGLE_ACTIONS.index(action), 20])
+    offsets = default_rest_offsets("smpl24", stature=1.7 * rng.uniform(0.92, 1.08))
+    pelvis_height = -min(0.0, float(np.min(forward_kinematics(
+        np.broadcast_to(np.eye(3), (24, 3, 3)), offsets, SMPL_24.parents)[:, 1])))
+    total = int(LONG_BANK_SECONDS * LONG_BANK_FPS)
+    ease = np.arange(1, _BLEND_FRAMES + 1) / (_BLEND_FRAMES + 1)
+    ease = (ease * ease * (3 - 2 * ease))[:, None]  # smoothstep
+    rotations: list[np.ndarray] = []
+    roots: list[np.ndarray] = []
+    done = 0
+    while done < total:
+        frames = int(rng.integers(*_SEGMENT_FRAMES))
+        t = np.arange(frames, dtype=np.float64) / LONG_BANK_FPS
+        rot, root = _base_pose(frames), np.zeros((frames, 3))
+        root[:, 1] = pelvis_height
+        GENERATORS[action](t, rng, rot, root)
+        rot += rng.normal(scale=np.deg2rad(0.5), size=rot.shape)
+        if rotations:
+            last_rot, last_root = rotations[-1][-1], roots[-1][-1]
+            root[:, [0, 2]] += last_root[[0, 2]] - root[0, [0, 2]]
+            rot[:_BLEND_FRAMES] = ease[:, :, None] * rot[:_BLEND_FRAMES] + (1 - ease[:, :, None]) * last_rot
+            root[:_BLEND_FRAMES, 1] = ease[:, 0] * root[:_BLEND_FRAMES, 1] + (1 - ease[:, 0]) * last_root[1]
+        rotations.append(rot)
+        roots.append(root)
+        done += frames
+    rot = np.concatenate(rotations)[:total]
+    root = np.concatenate(roots)[:total]
+    joints = forward_kinematics(axis_angle_to_matrix(rot), offsets, SMPL_24.parents, root)
+    return Motion(action=action, fps=LONG_BANK_FPS, axis_angle=rot[None], root=root[None],
+                  joints=joints.astype(np.float32)[None])
+
+
+def long_window(action: str, frames: int, fps: float, rng: np.random.Generator) -> Motion:
+    """A clip of ``frames`` frames at any ``fps`` (up to :data:`LONG_WINDOW_MAX_SECONDS` long), cut
+    from one of a few long 20-fps clips of ``action`` (made once per process) and resampled by
+    linear interpolation of the local axis-angle rotations, root and joints, with its own start,
+    playback speed (0.9-1.1x) and jitter (0.5 mm on the joints, 0.1 degree on the rotations); the
+    root starts at the origin on the ground plane. :func:`bank_window` for any length: a few
+    milliseconds per thousand frames. (Interpolating axis-angle componentwise is exact for the
+    procedural single-axis joint curves and close for the others: the angles are small.)"""
+    if frames < 1:
+        raise ValueError(f"frames must be >= 1, got {frames}")
+    fps = float(fps)
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be positive, got {fps!r}")
+    if (frames - 1) / fps > LONG_WINDOW_MAX_SECONDS:
+        raise ValueError(f"a window of {frames} frames at {fps:g} fps is longer than {LONG_WINDOW_MAX_SECONDS:g} s")
+    bank = _long_bank(action, int(rng.integers(LONG_BANK_SEEDS)))
+    n = bank.frames
+    step = float(rng.uniform(*_SPEED)) * LONG_BANK_FPS / fps  # bank frames per output frame
+    start = float(rng.uniform(0.0, n - 1 - step * (frames - 1)))
+    u = start + step * np.arange(frames)
+    i0 = np.minimum(u.astype(np.int64), n - 2)
+    w = (u - i0)[:, None]
+
+    def lerp(a: np.ndarray) -> np.ndarray:
+        flat = a.reshape(n, -1)
+        lo = flat[i0]
+        return lo + w * (flat[i0 + 1] - lo)
+
+    root = lerp(bank.root[0])
+    origin = root[0] * np.array([1.0, 0.0, 1.0])
+    root -= origin
+    axis_angle = lerp(bank.axis_angle[0]).reshape(frames, 24, 3)
+    axis_angle += rng.normal(scale=np.deg2rad(0.1), size=axis_angle.shape)
+    joints = lerp(bank.joints[0]).reshape(frames, 24, 3) - origin
+    joints += rng.normal(scale=5e-4, size=joints.shape)
+    return Motion(action=action, fps=fps, axis_angle=axis_angle[None], root=root[None],
+                  joints=joints.astype(np.float32)[None])

@@ -13,7 +13,9 @@ body counts, written fast (``motionpipe synth --scale F``).
   1-10 s at 30 fps). **Bodies**: 2 for the mutual actions A050-A060 and A106-A120, else 1.
 * **Content**: a small bank of procedural motions (``stages.synth.motion``) is made once per
   action kind; each file takes its own window of one, its own place in the room and its own
-  jitter, so every file has distinct bytes.
+  jitter, so every file has distinct bytes. :func:`release_clip` gives a written sample's bodies
+  with their bank motion and frames (what ``stages.synth.xpose_release`` builds its ExPose
+  detections from).
 
 The text is written by :func:`skeleton_text`, which formats each distinct value once (values on
 0.1 mm / 0.01 px grids, looked up in tables of pre-formatted tokens) and joins the tokens in one
@@ -24,6 +26,7 @@ bodies (tests/test_ntu_release.py), at tens of MB/s instead of 3.
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -139,10 +142,15 @@ def skeleton_text(xyz: np.ndarray, body_ids: list[int], crlf: bool = True) -> by
 
 
 @functools.lru_cache(maxsize=None)
+def bank_motion(kind: str, seed: int) -> mo.Motion:
+    """The procedural clip (120 frames at 30 fps, SMPL-24) of a bank entry, made once per process."""
+    return mo.generate(kind, _BANK_FRAMES, fps=30.0, seed=seed)
+
+
+@functools.lru_cache(maxsize=None)
 def _bank(kind: str, seed: int) -> np.ndarray:
     """(P, 120, 25, 3) Kinect-space joints of one procedural clip, made once per process."""
-    m = mo.generate(kind, _BANK_FRAMES, fps=30.0, seed=seed)
-    return smpl_to_kinect25(m.joints.astype(np.float64))
+    return smpl_to_kinect25(bank_motion(kind, seed).joints.astype(np.float64))
 
 
 def _kind(action: int) -> str:
@@ -152,20 +160,37 @@ def _kind(action: int) -> str:
     return singles[action % len(singles)]
 
 
-def clip_joints(name: str, rng: np.random.Generator) -> np.ndarray:
-    """(T, P, 25, 3) joints of one sample: a window of a bank motion (or all of it, slowed down
-    for a long clip), centred at its own place in the room, jittered, on the 0.1 mm grid."""
+@dataclass(frozen=True)
+class ClipSample:
+    """One sample's bodies and where they come from in the motion bank (for writers of other
+    modalities of the same sample, e.g. ``stages.synth.xpose_release``)."""
+
+    xyz: np.ndarray  # (T, P, 25, 3) Kinect camera-space joints as written (0.1 mm grid)
+    kind: str  # the bank motion's action kind
+    bank_seed: int  # the bank motion's seed: bank_motion(kind, bank_seed)
+    bank_time: np.ndarray  # (T,) float64 position of each clip frame in the bank clip (frames)
+
+    @property
+    def motion(self) -> mo.Motion:
+        return bank_motion(self.kind, self.bank_seed)
+
+
+def clip_sample(name: str, rng: np.random.Generator) -> ClipSample:
+    """The bodies of one sample (:func:`clip_joints`) with their bank motion and frame positions."""
     action = int(name[-3:])
-    base = _bank(_kind(action), action % 3)
+    kind, bank_seed = _kind(action), action % 3
+    base = _bank(kind, bank_seed)
     frames = clip_frames(rng)
     if frames <= _BANK_FRAMES:
         start = int(rng.integers(0, _BANK_FRAMES - frames + 1))
         xyz = base[:, start:start + frames].copy()
+        bank_time = np.arange(start, start + frames, dtype=np.float64)
     else:  # linear interpolation in time over the whole bank clip
         t = np.linspace(0, _BANK_FRAMES - 1, frames)
         i0 = np.floor(t).astype(int).clip(0, _BANK_FRAMES - 2)
         w = (t - i0)[None, :, None, None]
         xyz = base[:, i0] * (1 - w) + base[:, i0 + 1] * w
+        bank_time = t
     if action not in MUTUAL:
         xyz = xyz[:1]
     centre = xyz[:, :, 0, :].mean(axis=(0, 1))
@@ -173,7 +198,23 @@ def clip_joints(name: str, rng: np.random.Generator) -> np.ndarray:
     xyz[..., 2] += rng.uniform(2.8, 4.0) - centre[2]
     xyz[..., 2] += max(0.0, _MIN_DEPTH - xyz[..., 2].min())
     xyz += rng.normal(scale=0.002, size=xyz.shape)
-    return np.round(np.transpose(xyz, (1, 0, 2, 3)), 4)
+    return ClipSample(np.round(np.transpose(xyz, (1, 0, 2, 3)), 4), kind, bank_seed, bank_time)
+
+
+def clip_joints(name: str, rng: np.random.Generator) -> np.ndarray:
+    """(T, P, 25, 3) joints of one sample: a window of a bank motion (or all of it, slowed down
+    for a long clip), centred at its own place in the room, jittered, on the 0.1 mm grid."""
+    return clip_sample(name, rng).xyz
+
+
+def sample_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of the ``index``-th written name (:func:`chosen_samples`) at ``seed``."""
+    return np.random.default_rng([seed, index])
+
+
+def release_clip(names: list[str], index: int, seed: int) -> ClipSample:
+    """What :func:`synth_ntu_release` writes for ``names[index]`` (``names`` = its chosen names)."""
+    return clip_sample(names[index], sample_rng(seed, index))
 
 
 def synth_ntu_release(root: Path, scale: float, seed: int = 0) -> dict[str, Any]:
@@ -183,8 +224,7 @@ def synth_ntu_release(root: Path, scale: float, seed: int = 0) -> dict[str, Any]
     names, missing = chosen_samples(scale, seed)
     total = 0
     for i, name in enumerate(names):
-        rng = np.random.default_rng([seed, i])
-        xyz = clip_joints(name, rng)
+        xyz = clip_joints(name, sample_rng(seed, i))
         data = skeleton_text(xyz, [BODY_ID + 17 * p for p in range(xyz.shape[1])])
         with open(folder / f"{name}.skeleton", "wb") as f:
             f.write(data)
