@@ -56,7 +56,7 @@ dag = Dag(
     stages=[s.ntu_clip, s.humanact12_clip, s.body_model, s.humanact12_actor_clips, s.uestc_clips,
             humanact12_mapped,
             ab.amass_body_models, ab.amass_clips, ab.babel_sequences, ab.babel_sequence, ab.babel_index,
-            ab.babel_clips, ab.babel_label_index, ab.babel_segments,
+            ab.babel_annotations, ab.babel_label_index, ab.babel_segments,
             s.h36m_expmap_clip, s.h36m_d3_clip, s.h36m_videopose3d_clips, h36m17, h36m_ltd22,
             hml.hml_index_rows, hml.hml_row, hml.hml_rows_by_source, hml.hml_splits, hml.hml_pose_data,
             hml.hml_crops, hml.hml_mirror, hml.hml_texts_of_original, hml.humanml3d_joints, *_shards,

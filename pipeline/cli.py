@@ -203,11 +203,18 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_gc(args: argparse.Namespace) -> int:
-    from .inspect import gc
+    from .inspect import gc, orphan_stages
 
-    removed, freed = gc(_workspace(args), dry_run=args.dry_run)
+    ws = _workspace(args)
+    forget = tuple(args.forget_stage or ())
+    removed, freed = gc(ws, dry_run=args.dry_run, forget=forget)
     verb = "would remove" if args.dry_run else "removed"
     print(f"{verb} {removed} unreferenced blobs ({freed} bytes)")
+    left = {s: n for s, n in orphan_stages(ws).items() if s not in forget}
+    if left:
+        print(f"  kept: outputs of {len(left)} stage(s) the DAG no longer defines: "
+              + ", ".join(f"{s} ({n})" for s, n in left.items())
+              + "; 'motionpipe gc --forget-stage NAME' frees them")
     return 0
 
 
@@ -326,6 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("gc", help="delete blobs that no current output references")
     p.add_argument("--dry-run", action="store_true")
+    p.add_argument("--forget-stage", action="append", metavar="NAME",
+                   help="first drop the outputs of this stage, which the DAG no longer defines (repeatable)")
     p.set_defaults(func=cmd_gc)
 
     p = sub.add_parser("quarantine", help="clips that failed, with the reason")

@@ -6,7 +6,7 @@ import json
 import re
 from typing import Any
 
-from .errors import MotionpipeError
+from .errors import ConfigError, MotionpipeError
 from .lock import StoreLock
 from .progress import Reporter
 from .workspace import Workspace
@@ -153,14 +153,26 @@ def verify(ws: Workspace, repair: bool = False, reporter: Reporter | None = None
     return problems, len(stored)
 
 
-def gc(ws: Workspace, dry_run: bool = False) -> tuple[int, int]:
-    """Delete blobs no current output references (under the run lock)."""
+def gc(ws: Workspace, dry_run: bool = False, forget: tuple[str, ...] = ()) -> tuple[int, int]:
+    """Delete blobs no current output references (under the run lock). ``forget``: stages the
+    workspace's DAG no longer defines whose outputs are dropped first (see :func:`orphan_stages`)."""
     lock = StoreLock(ws.store)
     lock.acquire("motionpipe gc")
     try:
         m = ws.manifest()
         try:
-            keep = {d for (d,) in m.db.execute("SELECT digest FROM outputs")}
+            if forget:
+                orphans = orphan_stages(ws, m)
+                defined = [s for s in forget if s not in orphans]
+                if defined:
+                    raise ConfigError(f"gc --forget-stage: {', '.join(defined)} has no outputs or is a stage of "
+                                      f"the workspace's DAG (only stages it no longer defines can be forgotten)")
+                if not dry_run:
+                    for stage in forget:
+                        m.forget_stage(stage)
+            keep = {d for (d,) in m.db.execute("SELECT digest FROM outputs WHERE stage NOT IN (%s)"
+                                               % ",".join("?" * len(forget)), forget)} if dry_run and forget \
+                else {d for (d,) in m.db.execute("SELECT digest FROM outputs")}
             blobs = ws.blobs
             garbage = [d for d in blobs.digests() if d not in keep]
             freed = 0
@@ -173,6 +185,18 @@ def gc(ws: Workspace, dry_run: bool = False) -> tuple[int, int]:
             m.close()
     finally:
         lock.release()
+
+
+def orphan_stages(ws: Workspace, manifest: Any = None) -> dict[str, int]:
+    """Stages with outputs in the store that the workspace's DAG does not define (renamed or
+    removed stages): stage -> output count. Their blobs stay until ``gc --forget-stage``."""
+    m = manifest or ws.manifest(readonly=True)
+    try:
+        known = {st.name for st in ws.load_dag(None).stages}
+        return {stage: n for stage, n in m.stages_with_outputs().items() if stage not in known}
+    finally:
+        if manifest is None:
+            m.close()
 
 
 def quarantine_list(ws: Workspace) -> list[dict[str, Any]]:

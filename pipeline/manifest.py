@@ -397,6 +397,20 @@ class Manifest:
         self.db.execute("DELETE FROM outputs WHERE stage=? AND unit=?", (stage, unit))
         self.db.execute("DELETE FROM quarantine WHERE stage=? AND unit=?", (stage, unit))
 
+    def forget_stage(self, stage: str) -> int:
+        """Drop every head, output, quarantine record and note of ``stage`` (one that no DAG
+        defines any more), so ``gc`` can free its blobs; the action cache stays. Returns the
+        number of outputs dropped."""
+        with self:
+            (count,) = self.db.execute("SELECT count(*) FROM outputs WHERE stage=?", (stage,)).fetchone()
+            for table in ("stage_state", "heads", "outputs", "quarantine", "stage_notes"):
+                self.db.execute(f"DELETE FROM {table} WHERE stage=?", (stage,))
+        return count
+
+    def stages_with_outputs(self) -> dict[str, int]:
+        """stage -> how many outputs it has."""
+        return dict(self.db.execute("SELECT stage, count(*) FROM outputs GROUP BY stage ORDER BY stage"))
+
     # -- inspection ---------------------------------------------------------------------
     def dump_content(self) -> dict[str, list[tuple[Any, ...]]]:
         """Sorted rows of every content table, run-metadata columns removed (for parity tests)."""

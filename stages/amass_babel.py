@@ -8,8 +8,10 @@ on those clips -> labelled segment clips.
 * ``babel_sequence`` (1 -> 1): refuses a sequence whose ``feat_p`` leaves the AMASS root, so
   that sequence alone is quarantined.
 * ``babel_index`` (global): AMASS clip id -> the BABEL sequences on it (dense and extra files).
-* ``babel_clips`` (expand): the AMASS clip with its segment table, for annotated clips only.
-* ``babel_label_index`` (global) and ``babel_segments`` (expand): one clip per labelled segment.
+* ``babel_annotations`` (expand): an annotated AMASS clip's sequences and segment table (JSON,
+  not another copy of the clip).
+* ``babel_label_index`` (global) and ``babel_segments`` (expand, annotation joined with the AMASS
+  clip): one clip per labelled segment.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from schemas.clip import CLIP_SCHEMA, ClipRecord
 BODY_MODELS = Schema(name="body_model_files", version="1", body=Json())
 BABEL_SEQUENCE = Schema(name="babel_sequence", version="1", body=Json())
 BABEL_INDEX = Schema(name="babel_index", version="1", body=Json())
+BABEL_ANNOTATION = Schema(name="babel_annotation", version="1", body=Json())  # {sequences, segments} of a clip
 LABEL_INDEX = Schema(name="label_index", version="1", body=Json())
 AMASS_NUM_BETAS = 10  # shape coefficients the SMPL+H / SMPL-X models take (smplx: 10 for AMASS's 16-beta files)
 
@@ -148,12 +151,13 @@ def babel_index(seqs) -> dict:
     return dict(sorted(index.items()))
 
 
-@stage(name="babel_clips", version="1",
+@stage(name="babel_annotations", version="1",
        inputs={"clip": Input("amass_clips"), "babel": Input("babel_index", broadcast=True)},
-       output=CLIP_SCHEMA, expand=True)
-def babel_clips(clip: dict, babel: dict, clip_id: str) -> dict:
-    """An annotated AMASS clip with its BABEL segment table in ``source_meta["babel"]``
-    (un-annotated clips give no child)."""
+       output=BABEL_ANNOTATION, expand=True)
+def babel_annotations(clip: dict, babel: dict, clip_id: str) -> dict:
+    """An annotated AMASS clip's BABEL sequences and segment table (frames from the clip's own fps
+    and length), for annotated clips only. Only this table is stored, not another copy of the
+    clip's arrays: ``babel_segments`` joins it with ``amass_clips`` again."""
     from stages.readers.babel import segment_table, sequence_from_json
 
     seqs = babel.get(clip_id)
@@ -166,8 +170,7 @@ def babel_clips(clip: dict, babel: dict, clip_id: str) -> dict:
         segments.extend(segment_table(seq, record.fps, record.frames))
         sequences.append({"sid": seq.sid, "file": seq.file, "kind": seq.kind, "dur": seq.dur, "url": seq.url})
     segments.sort(key=lambda s: (s["start_frame"], s["end_frame"], s["level"], s["file"], s["seg_id"]))
-    record.source_meta = {**record.source_meta, "babel": {"sequences": sequences, "segments": segments}}
-    return {clip_id: record.validate().to_record()}
+    return {clip_id: {"sequences": sequences, "segments": segments}}
 
 
 @stage(name="babel_label_index", version="1", inputs={"files": Input("babel_labels")}, output=LABEL_INDEX,
@@ -191,17 +194,20 @@ class SegmentParams:
     min_frames: int = 1
 
 
-@stage(name="babel_segments", version="1",
-       inputs={"clip": Input("babel_clips"), "labels": Input("babel_label_index", broadcast=True)},
+@stage(name="babel_segments", version="2",
+       inputs={"annotation": Input("babel_annotations"), "clip": Input("amass_clips"),
+               "labels": Input("babel_label_index", broadcast=True)},
        params=SegmentParams, output=CLIP_SCHEMA, expand=True)
-def babel_segments(clip: dict, labels: dict, params: SegmentParams) -> dict:
-    """One clip per labelled segment (action label in the subset + the raw label as a caption)."""
+def babel_segments(annotation: dict, clip: dict, labels: dict, params: SegmentParams) -> dict:
+    """One clip per labelled segment (action label in the subset + the raw label as a caption) of
+    each annotated AMASS clip; the clip's ``source_meta["babel"]`` holds its annotation."""
     from stages.readers.babel import cut_segments
 
     if not labels:
         raise ValueError("babel_segments needs BABEL's action_label_2_idx.json: set [sources.babel_labels] path")
     record = ClipRecord.from_record(clip)
-    segments = record.source_meta["babel"]["segments"]
+    record.source_meta = {**record.source_meta, "babel": annotation}
+    segments = annotation["segments"]
     cuts = cut_segments(record, segments, labels, subset=params.subset, require_label=params.require_label,
                         min_frames=params.min_frames)
     return {c.clip_id: c.validate().to_record() for c in cuts}

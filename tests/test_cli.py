@@ -197,3 +197,20 @@ def test_manifest_of_another_schema_version_is_refused(toy):
     for command in (("run",), ("plan",), ("status",)):
         out = toy.cli(*command, check=False)
         assert out.returncode == 2 and "manifest schema version 0" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_gc_names_stages_the_dag_dropped_and_frees_them_only_when_asked(toy):
+    toy.cli("run")
+    toy.edit("pipeline.toml", 'dag = "toydags:dag"', 'dag = "toydags:probe_dag"')  # parse, scale, ... are gone
+    out = toy.cli("gc").stdout
+    assert out.startswith("removed 0 unreferenced blobs")
+    assert "the DAG no longer defines: " in out and "parse (6)" in out and "--forget-stage NAME" in out
+    refused = toy.cli("gc", "--forget-stage", "threads", check=False)  # a stage of the current DAG
+    assert refused.returncode == 2 and "threads" in refused.stderr
+    dry = toy.cli("gc", "--dry-run", "--forget-stage", "parse").stdout
+    assert dry.startswith("would remove ") and "parse (6)" not in dry
+    assert "parse (6)" in toy.cli("gc").stdout  # the dry run dropped nothing
+    freed = toy.cli("gc", "--forget-stage", "parse").stdout
+    assert int(freed.split()[1]) > 0 and "parse (" not in freed
+    status = json.loads(toy.cli("status", "--json").stdout)
+    assert "parse" not in {s["stage"] for s in status["stages"]}

@@ -33,7 +33,7 @@ CASES: dict[str, tuple[dict[str, str], set[str], set[str]]] = {
               {"humanact12_actor_clips", "actor_humanact12_shard_set", "ntu_clip", "hml_stats"}),
     "amass": ({"amass": "amass"},
               {"amass_clips", "hml_pose_data"},
-              {"babel_clips", "hml_crops", "hml_stats", "t2mgpt_vq", "umcvae_babel"}),
+              {"babel_annotations", "hml_crops", "hml_stats", "t2mgpt_vq", "umcvae_babel"}),
     "amass+babel": ({"amass": "amass", "babel": "babel/babel_v1.0_release", "babel_labels": "babel"},
                     {"amass_clips", "babel_index", "babel_segments", "preview_babel", "actor_babel_shard_set",
                      "umcvae_babel", "eval_umcvae_babel"},

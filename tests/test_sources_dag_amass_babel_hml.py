@@ -71,7 +71,7 @@ def test_every_source_builds_and_shape_files_are_skipped_with_a_notice(built, ra
     index_rows = (raw / "humanml3d" / "index.csv").read_text().strip().splitlines()[1:]
     assert st["hml_crops"]["outputs"] == len(index_rows)
     assert st["humanml3d_joints"]["outputs"] == 2 * len(index_rows) and st["humanml3d_joints"]["quarantined"] == 0
-    assert st["babel_segments"]["outputs"] > 0 and st["babel_clips"]["outputs"] > 0
+    assert st["babel_segments"]["outputs"] > 0 and st["babel_annotations"]["outputs"] > 0
     assert st["h36m_d3_clip"]["outputs"] == st["h36m_expmap_clip"]["outputs"] == st["h36m17"]["outputs"]
     assert "no-op" in mp("-C", str(ws), "run").stdout
 
@@ -103,7 +103,9 @@ def test_babel_segments_carry_the_action_label_and_the_raw_label_caption(built):
     manifest = Manifest(ws / ".motionpipe" / "manifest.sqlite", readonly=True)
     clip_id = sorted(manifest.outputs("babel_segments"))[0]
     seg = ClipRecord.from_record(output(ws, "babel_segments", clip_id))
-    parent = ClipRecord.from_record(output(ws, "babel_clips", clip_id.split("#")[0]))
+    parent = ClipRecord.from_record(output(ws, "amass_clips", clip_id.split("#")[0]))
+    annotation = output(ws, "babel_annotations", clip_id.split("#")[0])
+    assert clip_id.split("#")[1] in {s["seg_id"] for s in annotation["segments"]}
     assert seg.labels[0]["space"] == "babel120" and seg.captions[0]["text"]
     assert 0 < seg.frames <= parent.frames
     lo, hi = seg.provenance["frame_range"]
