@@ -35,46 +35,27 @@ from _toy import REPO
 from stages.synth.amass_writer import write_npz_deterministic
 
 RELEASE_SHAPED = ("ntu", "humanact12", "uestc", "h36m", "amass", "babel", "humanml3d", "expose")
+# synth source -> (workspace source, folder under raw/) pairs it configures
+SOURCE_PATHS = {
+    "ntu": [("ntu", "ntu")],
+    "humanact12": [("humanact12", "humanact12"), ("humanact12_actor", "HumanAct12Poses")],
+    "uestc": [(name, "uestc") for name in ("uestc", "uestc_names", "uestc_frames", "uestc_classes")],
+    "h36m": [("h36m_expmap", "h36m/dataset"), ("h36m_d3", "h36m"), ("h36m_videopose3d", "h36m")],
+    "amass": [("amass", "amass")],
+    "babel": [("babel", "babel/babel_v1.0_release"), ("babel_labels", "babel")],
+    "humanml3d": [("hml_index", "humanml3d"), ("hml_texts", "humanml3d"), ("hml_splits_files", "humanml3d")],
+    "expose": [("expose", "xpose/expose")],
+}
 # source stage -> the raw folder it reads (for its MB/s)
 SOURCE_STAGES = {"ntu_clip": "ntu", "humanact12_clip": "humanact12", "humanact12_actor_clips": "HumanAct12Poses",
                  "uestc_clips": "uestc", "h36m_expmap_clip": "h36m/dataset", "amass_clips": "amass",
                  "babel_sequences": "babel", "hml_index_rows": "humanml3d",
                  "ntu_expose_npz": "xpose/expose"}
-SOURCES_TOML = """[sources.ntu]
-path = "raw/ntu"
-[sources.humanact12]
-path = "raw/humanact12"
-[sources.humanact12_actor]
-path = "raw/HumanAct12Poses"
-[sources.uestc]
-path = "raw/uestc"
-[sources.uestc_names]
-path = "raw/uestc"
-[sources.uestc_frames]
-path = "raw/uestc"
-[sources.uestc_classes]
-path = "raw/uestc"
-[sources.h36m_expmap]
-path = "raw/h36m/dataset"
-[sources.h36m_d3]
-path = "raw/h36m"
-[sources.h36m_videopose3d]
-path = "raw/h36m"
-[sources.amass]
-path = "raw/amass"
-[sources.babel]
-path = "raw/babel/babel_v1.0_release"
-[sources.babel_labels]
-path = "raw/babel"
-[sources.hml_index]
-path = "raw/humanml3d"
-[sources.hml_texts]
-path = "raw/humanml3d"
-[sources.hml_splits_files]
-path = "raw/humanml3d"
-[sources.expose]
-path = "raw/xpose/expose"
-"""
+
+
+def sources_toml(sources: list[str]) -> str:
+    """``[sources.*]`` tables of the workspace for the synth sources written."""
+    return "".join(f'[sources.{name}]\npath = "raw/{folder}"\n' for src in sources for name, folder in SOURCE_PATHS[src])
 
 
 def params_toml(steps: int) -> str:
@@ -170,6 +151,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--steps", type=int, default=3, help="training steps of each training stage")
     parser.add_argument("--keep", metavar="DIR", help="build the workspace in DIR and keep it")
+    parser.add_argument("--sources", nargs="+", choices=RELEASE_SHAPED, default=list(RELEASE_SHAPED),
+                        help="release-shaped sources to write and configure (default: all)")
+    parser.add_argument("--ntu60", action="store_true", help="NTU-60's names instead of NTU-120's (synth --ntu60)")
     args = parser.parse_args()
 
     ws = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="mp-scale-"))
@@ -179,13 +163,15 @@ def main() -> None:
     try:
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "pipeline", "synth", "--out", str(ws / "raw"), "--scale",
-                        str(args.scale), "--sources", *RELEASE_SHAPED], cwd=REPO, check=True, capture_output=True)
+                        str(args.scale), "--sources", *args.sources, *(["--ntu60"] if args.ntu60 else [])],
+                       cwd=REPO, check=True, capture_output=True)
         synth_s = time.perf_counter() - t0
-        raw = {folder: tree_size(ws / "raw" / folder) for folder in SOURCE_STAGES.values()}
+        raw = {folder: tree_size(ws / "raw" / folder) for folder in SOURCE_STAGES.values()
+               if (ws / "raw" / folder).is_dir()}
         raw_total = sum(b for b, _ in raw.values())
         (ws / "pipeline.toml").write_text(
             f'[store]\npath = ".motionpipe"\n[executor]\nkind = "process"\nworkers = {args.workers}\n'
-            f'[run]\ndag = "all"\n' + SOURCES_TOML + params_toml(args.steps))
+            f'[run]\ndag = "all"\n' + sources_toml(args.sources) + params_toml(args.steps))
         print(f"scale {args.scale}: raw " + ", ".join(f"{folder} {n} files {mib(b)}" for folder, (b, n) in raw.items())
               + f"; synth {synth_s:.1f} s ({raw_total / synth_s / 1e6:.0f} MB/s)")
 
@@ -198,8 +184,8 @@ def main() -> None:
                 print(f"  {e['stage']:<24} {e['seconds']:8.2f} s  {e['executed']:>7} executed")
         for stage, folder in SOURCE_STAGES.items():
             e = next((e for e in events if e["stage"] == stage), None)
-            if e and e["seconds"]:
-                rate = f"{e['executed'] / e['seconds']:.0f} files/s, " if e["executed"] > 1 else ""
+            if e and e["seconds"] and folder in raw:
+                rate = f"{e['executed'] / e['seconds']:.0f} units/s, " if e["executed"] > 1 else ""
                 print(f"  {stage}: {rate}{raw[folder][0] / e['seconds'] / 1e6:.0f} MB/s of raw input")
         store = ws / ".motionpipe"
         blob_bytes, blob_files = tree_size(store / "cas")
@@ -212,11 +198,13 @@ def main() -> None:
             seconds = min(motionpipe(ws, *command)[0] for _ in range(3))
             print(f"{label}: {seconds:.2f} s (best of 3)")
 
-        victim = sorted((ws / "raw" / "ntu").glob("*.skeleton"))[len(list((ws / "raw" / "ntu").glob("*.skeleton"))) // 2]
-        text = victim.read_bytes()
-        victim.write_bytes(text.replace(b" 2\r\n", b" 1\r\n", 1))  # one joint's tracking state: new bytes
-        edit_s, edit, _ = motionpipe(ws, "run")
-        print(f"one NTU file edited ({victim.name}): {edit_s:.2f} s, {edit.stdout.splitlines()[0]}")
+        skeletons = sorted((ws / "raw" / "ntu").glob("*.skeleton"))
+        if skeletons:
+            victim = skeletons[len(skeletons) // 2]
+            text = victim.read_bytes()
+            victim.write_bytes(text.replace(b" 2\r\n", b" 1\r\n", 1))  # one joint's tracking state: new bytes
+            edit_s, edit, _ = motionpipe(ws, "run")
+            print(f"one NTU file edited ({victim.name}): {edit_s:.2f} s, {edit.stdout.splitlines()[0]}")
 
         amass = sorted((ws / "raw" / "amass").rglob("*_poses.npz"))
         if amass:
@@ -234,6 +222,8 @@ def main() -> None:
         print(f"verify: {verify_s:.1f} s; gc: {gc_s:.1f} s ({gc.stdout.strip()})")
 
         # A changed parameter makes the old outputs unreachable; gc frees them.
+        if "h36m" not in args.sources:
+            return
         with (ws / "pipeline.toml").open("a") as toml:
             toml.write('[params.h36m_expmap_clip]\nfk = "martinez"\n')
         param_s, param, _ = motionpipe(ws, "run")

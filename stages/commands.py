@@ -225,6 +225,8 @@ def cmd_synth(args: argparse.Namespace) -> int:
     sources = args.sources or list(SOURCES)
     if args.scale is not None:
         return _synth_release(args, sources)
+    if args.ntu60:
+        raise InputError("--ntu60 goes with --scale (the --clips sets name their own samples)")
     try:
         written = synthesize(Path(args.out), sources, args.clips, args.seed, quirks=args.quirks)
     except ValueError as exc:
@@ -252,6 +254,8 @@ def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
     if args.quirks:
         raise InputError("synth --scale writes the release's shape (its missing-skeleton list included); "
                          "--quirks is for the --clips sets")
+    if args.ntu60 and "expose" in sources:
+        raise InputError("synth --scale --ntu60: the expose writer follows NTU-120's names; leave out one of them")
     from stages.synth.amass_release import synth_amass_release
     from stages.synth.h36m_writer import synth_h36m_release
     from stages.synth.humanact12_release import synth_humanact12_release
@@ -266,7 +270,10 @@ def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
         names = sorted(p.name for p in (root / "humanact12").glob("*.npy")) if "humanact12" in sources else []
         return synth_amass_release(root, scale, seed, humanact12_names=names)
 
-    writers = {"ntu": synth_ntu_release, "humanact12": synth_humanact12_release, "uestc": synth_uestc_release,
+    def ntu(root: Path, scale: float, seed: int) -> dict:
+        return synth_ntu_release(root, scale, seed, release="ntu60" if args.ntu60 else "ntu120")
+
+    writers = {"ntu": ntu, "humanact12": synth_humanact12_release, "uestc": synth_uestc_release,
                "h36m": synth_h36m_release, "amass": amass_family, "expose": synth_expose_release}
     wanted = [s for s in RELEASE_SHAPED if s in sources]
     if any(s in _AMASS_FAMILY for s in wanted):
@@ -297,8 +304,11 @@ def register(sub: Any) -> None:
                    help="include the real files' quirks (CRLF, empty frames, spurious bodies, NaN/zero rows, "
                         "truncated files)")
     p.add_argument("--scale", type=float, metavar="F",
-                   help="release-shaped data at fraction F of each release (ntu, humanact12, uestc, h36m: the "
-                        "release's names, class shares, lengths and body counts; docs/scale.md)")
+                   help="release-shaped data at fraction F of each release (ntu, humanact12, uestc, h36m, amass "
+                        "with babel and humanml3d, expose: the release's names, class shares, lengths and body "
+                        "counts; docs/scale.md)")
+    p.add_argument("--ntu60", action="store_true",
+                   help="with --scale: NTU-60's 56,880 names (setups 1-17) instead of NTU-120's 114,480")
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("convert", help="convert one raw dataset file to a canonical clip .npz")

@@ -95,3 +95,16 @@ def test_synth_scale_writes_the_chosen_files_and_the_missing_list(tmp_path):
 def test_scale_errors_say_what_works(tmp_path, args, message):
     done = mp("synth", "--out", str(tmp_path), *args, check=False)
     assert done.returncode == 2 and message in done.stderr
+
+
+def test_ntu60_names_are_the_first_seventeen_setups_and_sixty_actions(tmp_path):
+    names = rel.release_names("ntu60")
+    assert len(names) == len(set(names)) == 56_880
+    assert {int(n[1:4]) for n in names} == set(range(1, 18)) and {int(n[-3:]) for n in names} == set(range(1, 61))
+    assert {int(n[9:12]) for n in names} == set(range(1, 41))
+    out = mp("synth", "--out", str(tmp_path), "--scale", "0.002", "--sources", "ntu", "--ntu60").stdout
+    files = sorted((tmp_path / "ntu").glob("*.skeleton"))
+    missing = (tmp_path / "ntu" / "NTU_RGBD_samples_with_missing_skeletons.txt").read_text().split()
+    assert len(files) + len(missing) == round(0.002 * 56_880) and f"files={len(files)}" in out
+    assert {f.stem for f in files} <= set(names) and not (tmp_path / "ntu" / rel.MISSING_LIST).exists()
+    assert len(rel.release_names()) == 114_480  # the default release is still NTU-120

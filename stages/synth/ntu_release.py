@@ -52,27 +52,48 @@ _BANK_FRAMES = 120
 _ORIENT = ("0.9238795", "0", "0.3826834", "0")  # the writer's default joint orientation (w x y z)
 
 
-def release_names() -> list[str]:
+@dataclass(frozen=True)
+class Release:
+    """One NTU release's name space (sources.md §1.1, §1.4 [V])."""
+    samples: int
+    actions: int
+    setups: int
+    performers: int
+    missing: int
+    missing_list: str
+
+
+RELEASES = {
+    "ntu120": Release(RELEASE_SAMPLES, 120, 32, 106, RELEASE_MISSING, MISSING_LIST),
+    "ntu60": Release(56_880, 60, 17, 40, 302, "NTU_RGBD_samples_with_missing_skeletons.txt"),
+}
+
+
+def release_names(release: str = "ntu120") -> list[str]:
     """Every sample name of the release, in release order (action fastest)."""
+    r = RELEASES[release]
+    per_action = r.samples // r.actions  # 954 (NTU-120) / 948 (NTU-60)
     names = []
-    for n in range(RELEASE_SAMPLES):
-        action = n % 120 + 1
-        rest = n // 120  # 0..953
+    for n in range(r.samples):
+        action = n % r.actions + 1
+        rest = n // r.actions
         camera = rest % 3 + 1
         replication = (rest // 3) % 2 + 1
-        slot = rest // 6  # 0..158
-        setup = slot % 32 + 1
-        performer = 1 + ((setup - 1) * 5 + slot // 32) % 106
+        slot = rest // 6
+        setup = slot % r.setups + 1
+        performer = 1 + ((setup - 1) * 5 + slot // r.setups) % r.performers
         names.append(f"S{setup:03d}C{camera:03d}P{performer:03d}R{replication:03d}A{action:03d}")
+    assert per_action * r.actions == r.samples
     return names
 
 
-def chosen_samples(scale: float, seed: int = 0) -> tuple[list[str], list[str]]:
+def chosen_samples(scale: float, seed: int = 0, release: str = "ntu120") -> tuple[list[str], list[str]]:
     """(names to write, names listed as missing) at fraction ``scale`` of the release, sorted."""
-    names = release_names()
+    r = RELEASES[release]
+    names = release_names(release)
     rng = np.random.default_rng(seed)
-    picked = sorted(names[i] for i in release_subset(scale, RELEASE_SAMPLES, rng))
-    n_missing = round(len(picked) * RELEASE_MISSING / RELEASE_SAMPLES)
+    picked = sorted(names[i] for i in release_subset(scale, r.samples, rng))
+    n_missing = round(len(picked) * r.missing / r.samples)
     missing = set(rng.choice(picked, size=n_missing, replace=False).tolist()) if n_missing else set()
     return [n for n in picked if n not in missing], sorted(missing)
 
@@ -217,11 +238,12 @@ def release_clip(names: list[str], index: int, seed: int) -> ClipSample:
     return clip_sample(names[index], sample_rng(seed, index))
 
 
-def synth_ntu_release(root: Path, scale: float, seed: int = 0) -> dict[str, Any]:
-    """``root/ntu``: the chosen samples' ``.skeleton`` files and the missing-skeleton list."""
+def synth_ntu_release(root: Path, scale: float, seed: int = 0, release: str = "ntu120") -> dict[str, Any]:
+    """``root/ntu``: the chosen samples' ``.skeleton`` files and the missing-skeleton list, of
+    NTU-120 or (``release="ntu60"``: 56,880 names over setups 1-17, 302 missing) NTU-60."""
     folder = root / "ntu"
     folder.mkdir(parents=True, exist_ok=True)
-    names, missing = chosen_samples(scale, seed)
+    names, missing = chosen_samples(scale, seed, release)
     total = 0
     for i, name in enumerate(names):
         xyz = clip_joints(name, sample_rng(seed, i))
@@ -229,5 +251,5 @@ def synth_ntu_release(root: Path, scale: float, seed: int = 0) -> dict[str, Any]
         with open(folder / f"{name}.skeleton", "wb") as f:
             f.write(data)
         total += len(data)
-    (folder / MISSING_LIST).write_text("".join(f"{n}\n" for n in missing))
+    (folder / RELEASES[release].missing_list).write_text("".join(f"{n}\n" for n in missing))
     return {"folder": str(folder), "files": len(names), "missing": len(missing), "bytes": total}
