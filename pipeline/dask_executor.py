@@ -9,6 +9,11 @@ Worker loss: the scheduler reruns a task whose worker died on another worker (up
 ``distributed.scheduler.allowed-failures`` times, then ``KilledWorker``, which the runner treats like
 a dead process worker). Blob writes are content-addressed and atomic, so a rerun writes the same
 digests and its results are recorded once, when its future resolves.
+
+Results are taken from ``as_completed`` as tasks finish; every :data:`WATCHDOG_S` seconds the
+pending tasks are also checked directly, so a task that ended (an error such as ``KilledWorker``
+after its worker died having finished it, a cancellation, a lost key) without ``as_completed``
+reporting it still resolves its future: the run cannot wait forever on a result that will not come.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from .errors import ConfigError, MotionpipeError
 from .worker import THREAD_VARIABLES, add_import_paths, limit_threads, pin_thread_environment
 
 TASK_RETRIES = 1  # reruns of a task that raised outside run_item (an import error, a storage hiccup)
+WATCHDOG_S = 2.0  # how often pending tasks are checked directly, in case as_completed never reports one
 
 
 def _exit_when_gone(pid: int, created: float, poll: float = 0.5) -> None:
@@ -87,7 +93,7 @@ class DaskExecutor(Executor):
                  python_path: list[str] | tuple[str, ...] = (), env_libraries: list[str] | tuple[str, ...] = ()):
         logging.getLogger("distributed").setLevel(logging.WARNING)
         self._cluster: LocalCluster | None = None
-        self._pending: dict[str, Future] = {}  # task key -> the future handed to the runner
+        self._pending: dict[str, tuple[Any, Future]] = {}  # task key -> (dask future, the future handed out)
         self._lock = threading.Lock()
         self._closed = threading.Event()
         self._wake = threading.Event()
@@ -153,38 +159,58 @@ class DaskExecutor(Executor):
         future.set_running_or_notify_cancel()
         task = self._client.submit(fn, *args, pure=False, retries=TASK_RETRIES, **kwargs)
         with self._lock:
-            self._pending[task.key] = future
+            self._pending[task.key] = (task, future)
         self._done.add(task)
         self._wake.set()
         return future
 
     def _drain(self) -> None:
         """Hand each finished task's result (or exception) to its future, once."""
+        checked = time.monotonic()
         while not self._closed.is_set():
-            try:
-                task, result = next(self._done)
-            except StopIteration:  # nothing in flight: wait for the next submit
-                self._wake.wait(0.1)
+            batch = self._done.next_batch(block=False) if self._done.has_ready() else []
+            for task, result in batch:
+                self._resolve(task, result)
+            if not batch:
+                self._wake.wait(0.05)
                 self._wake.clear()
-                continue
-            with self._lock:
-                future = self._pending.pop(task.key, None)
-            if future is None:
-                continue
-            if task.status == "finished":
-                future.set_result(result)
-            elif task.status == "error":
-                future.set_exception(result[1])  # (type, exception, traceback)
-            elif isinstance(result, BaseException):
-                future.set_exception(result)
-            else:
-                future.set_exception(CancelledError(f"dask task {task.key} ended as {task.status!r}"))
+            if time.monotonic() - checked >= WATCHDOG_S:
+                checked = time.monotonic()
+                self._reap()
+
+    def _resolve(self, task: Any, result: Any) -> None:
+        with self._lock:
+            entry = self._pending.pop(task.key, None)
+        if entry is None:  # resolved already (by the watchdog, or a duplicate report)
+            return
+        future = entry[1]
+        if task.status == "finished":
+            future.set_result(result)
+        elif task.status == "error":
+            future.set_exception(result[1] if isinstance(result, tuple) else result)  # (type, exc, tb)
+        elif isinstance(result, BaseException):
+            future.set_exception(result)
+        else:
+            future.set_exception(CancelledError(f"dask task {task.key} ended as {task.status!r}"))
+
+    def _reap(self) -> None:
+        """Resolve pending tasks that ended without ``as_completed`` reporting them."""
+        with self._lock:
+            ended = [task for task, _ in self._pending.values() if task.status in ("finished", "error", "cancelled", "lost")]
+        for task in ended:
+            try:
+                result: Any = task.result(timeout=5) if task.status == "finished" else task.exception(timeout=5)
+            except Exception as exc:  # noqa: BLE001 - whatever ended the task is what the runner reports
+                result = exc
+            if task.status == "error" and not isinstance(result, BaseException):
+                result = CancelledError(f"dask task {task.key} failed")
+            self._resolve(task, result)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         self._closed.set()
         self._wake.set()
         with self._lock:
-            pending = list(self._pending.values())
+            pending = [future for _, future in self._pending.values()]
             self._pending.clear()
         for future in pending:  # nobody waits for a result that will not come
             if not future.done():

@@ -332,12 +332,14 @@ class Planner:
 
     def _group(self, stage: Stage, params: Any, prim: Availability, clips: list[str]) -> Mapping[str, list[str]]:
         """``group_by(clips, params)``, or ``group_by(clips, params, sizes)`` when it takes the stored
-        byte size of each clip's input (sources: the file size; a clip not built yet: 0)."""
+        byte size of each clip's input (sources: the file size from the scan's listing, local or
+        remote, never a read of the file; a clip not built yet: 0)."""
         assert stage.group_by is not None
         if "sizes" not in inspect.signature(stage.group_by).parameters:
             return stage.group_by(clips, params)
         if prim.is_source:
-            sizes = {c: os.path.getsize(prim.files[c].path) for c in clips}
+            sizes = {c: prim.files[c].size if prim.files[c].size >= 0 else os.path.getsize(prim.files[c].path)
+                     for c in clips}
         else:
             known = self.manifest.artifact_sizes([prim.digests[c] for c in clips])
             sizes = {c: known.get(prim.digests[c], 0) for c in clips}

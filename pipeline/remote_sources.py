@@ -14,6 +14,12 @@ no longer match its digest is replaced by a fresh fetch (written to a temporary 
 sits in the shared temp folder, so it is created ``0700`` and refused (``SourceError``) unless it is
 a real folder owned by this user and not writable by others; a folder named by
 ``$MOTIONPIPE_SOURCE_CACHE`` is the user's choice and is only created ``0700`` when missing.
+
+The cache is bounded: ``$MOTIONPIPE_SOURCE_CACHE_BYTES`` (default 20 GiB, :data:`DEFAULT_CACHE_BYTES`).
+Every use of a copy refreshes its modification time; after a fetch that adds a file, the least
+recently used copies are deleted until the cache is under the bound again, except copies used in
+the last :data:`CACHE_GRACE_S` seconds (another worker may be about to read one; a copy deleted
+anyway is only fetched again, it is verified on every use).
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ from .sources import ScanResult, SourceFile, pattern_matcher
 _VERSION_FIELDS = ("ETag", "etag", "e_tag", "generation", "md5Hash", "VersionId", "version_id", "mtime",
                    "LastModified", "last_modified", "updated", "modified", "created")
 _CHUNK = 1 << 20
+DEFAULT_CACHE_BYTES = 20 << 30  # $MOTIONPIPE_SOURCE_CACHE_BYTES
+CACHE_GRACE_S = 600.0  # copies used this recently are never trimmed
 
 
 def _fs_and_root(url: str) -> tuple[Any, str]:
@@ -96,12 +104,12 @@ def scan_remote_source(source: Source, url: str, memo: dict[str, tuple[str, str]
                 digests[rel] = digest
                 updates.append((rel, *ident, digest))
     files: dict[str, SourceFile] = {}
-    for rel, path, _ in listing:
+    for rel, path, ident in listing:
         clip = source.clip_id(rel)
         if clip in files:
             raise SourceError(f"source {source.name!r}: files {files[clip].rel} and {rel} "
                               f"both map to clip id {clip!r}")
-        files[clip] = SourceFile(fs.unstrip_protocol(path), rel, digests[rel])
+        files[clip] = SourceFile(fs.unstrip_protocol(path), rel, digests[rel], ident[0])  # size from the listing
     removed = sorted(set(memo) - {rel for rel, _, _ in listing})
     return ScanResult(files=dict(sorted(files.items())), memo_updates=updates, memo_removed=removed,
                       hashed=len(to_hash))
@@ -150,9 +158,11 @@ def fetch_source_file(url: str, rel: str, digest: str) -> str:
     """A local copy of a remote source file with the scanned ``digest``; raises ``SourceError`` when
     the remote bytes changed since the scan. A cached copy is re-hashed on every call; one that does
     not match (tampered, corrupted) is replaced by a fresh, verified fetch."""
-    folder = os.path.join(_ready_cache_root(), digest[:2], digest)
+    root = _ready_cache_root()
+    folder = os.path.join(root, digest[:2], digest)
     local = os.path.join(folder, os.path.basename(rel) or "file")
     if _local_copy_matches(local, digest):
+        _touch(local)
         return local
     os.makedirs(folder, exist_ok=True)
     fs, path = _fs_and_root(url)
@@ -173,4 +183,54 @@ def fetch_source_file(url: str, rel: str, digest: str) -> str:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+    trim_cache(root, cache_limit())
     return local
+
+
+def cache_limit() -> int:
+    """The cache's size bound in bytes (``$MOTIONPIPE_SOURCE_CACHE_BYTES``, default 20 GiB)."""
+    text = os.environ.get("MOTIONPIPE_SOURCE_CACHE_BYTES", "")
+    try:
+        return int(text) if text else DEFAULT_CACHE_BYTES
+    except ValueError:
+        raise SourceError(f"MOTIONPIPE_SOURCE_CACHE_BYTES must be a number of bytes, got {text!r}") from None
+
+
+def _touch(path: str) -> None:
+    try:
+        os.utime(path)
+    except OSError:  # read-only cache or a racing trim: the copy is still verified on use
+        pass
+
+
+def trim_cache(root: str, limit: int, now: float | None = None) -> int:
+    """Delete least recently used copies until ``root`` holds at most ``limit`` bytes (copies used
+    in the last :data:`CACHE_GRACE_S` seconds stay); returns the bytes freed."""
+    import time
+
+    entries = []  # (mtime, size, path)
+    for prefix in os.scandir(root):
+        if not prefix.is_dir(follow_symlinks=False):
+            continue
+        for digest in os.scandir(prefix.path):
+            if not digest.is_dir(follow_symlinks=False):
+                continue
+            for f in os.scandir(digest.path):
+                if f.is_file(follow_symlinks=False) and not f.name.endswith(".part"):
+                    st = f.stat(follow_symlinks=False)
+                    entries.append((st.st_mtime, st.st_size, f.path))
+    total = sum(size for _, size, _ in entries)
+    if total <= limit:
+        return 0
+    cutoff = (time.time() if now is None else now) - CACHE_GRACE_S
+    freed = 0
+    for mtime, size, path in sorted(entries):
+        if total - freed <= limit or mtime > cutoff:
+            break
+        try:
+            os.unlink(path)
+            os.rmdir(os.path.dirname(path))
+        except OSError:  # gone already, or the folder still holds another name of the same bytes
+            pass
+        freed += size
+    return freed

@@ -26,6 +26,7 @@ class SourceFile(NamedTuple):
     path: str  # absolute path
     rel: str  # path relative to the source root (POSIX)
     digest: str
+    size: int = -1  # bytes, from the scan's listing (local stat or the remote listing); -1: not known
 
     def read_bytes(self) -> bytes:
         with self.open() as f:
@@ -121,12 +122,12 @@ def scan_source(source: Source, root: Path | str, memo: dict[str, tuple[str, str
     files: dict[str, SourceFile] = {}
     base = str(root)
     clip_id = source.clip_id
-    for rel, _ in listing:
+    for rel, st in listing:
         clip = clip_id(rel)
         if clip in files:
             raise SourceError(f"source {source.name!r}: files {files[clip].rel} and {rel} "
                               f"both map to clip id {clip!r}")
-        files[clip] = SourceFile(f"{base}/{rel}", rel, digests[rel])
+        files[clip] = SourceFile(f"{base}/{rel}", rel, digests[rel], st.st_size)
     present = {rel for rel, _ in listing}
     removed = sorted(set(memo) - present)
     return ScanResult(files=dict(sorted(files.items())), memo_updates=updates, memo_removed=removed,

@@ -270,3 +270,62 @@ def test_a_failure_while_starting_closes_the_local_cluster(monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         dask_executor.DaskExecutor(1, processes=False)
     assert len(closed) == 1 and closed[0].status.name == "closed"
+
+
+class _Deaf:
+    """An ``as_completed`` stand-in that never reports anything (the hang of a lost completion)."""
+
+    def add(self, task) -> None:
+        self.last = task
+
+    def has_ready(self) -> bool:
+        return False
+
+
+def _boom() -> None:
+    raise RuntimeError("worker side failure")
+
+
+def _die() -> None:
+    import os
+
+    os._exit(3)
+
+
+def test_a_completion_as_completed_never_reports_still_resolves(monkeypatch):
+    import time
+
+    from pipeline import dask_executor as dx
+
+    monkeypatch.setattr(dx, "WATCHDOG_S", 0.2)
+    ex = dx.DaskExecutor(workers=1, processes=False)
+    try:
+        ex._done = _Deaf()
+        ok, bad = ex.submit(sum, [1, 2, 3]), ex.submit(_boom)
+        start = time.monotonic()
+        assert ok.result(timeout=30) == 6
+        with pytest.raises(RuntimeError, match="worker side failure"):
+            bad.result(timeout=30)
+        assert time.monotonic() - start < 30 and not ex._pending
+    finally:
+        ex.shutdown()
+
+
+def test_a_task_whose_worker_keeps_dying_ends_as_killed_worker_in_bounded_time():
+    import time
+
+    import dask
+    from distributed import KilledWorker
+
+    from pipeline.dask_executor import DaskExecutor
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        ex = DaskExecutor(workers=1, processes=True)
+        try:
+            start = time.monotonic()
+            future = ex.submit(_die)
+            with pytest.raises(KilledWorker):
+                future.result(timeout=120)
+            assert time.monotonic() - start < 120
+        finally:
+            ex.shutdown()

@@ -266,3 +266,72 @@ def test_the_default_source_cache_is_private_and_checked(tmp_path, memory_url, m
     root.symlink_to(tmp_path / "elsewhere")
     with pytest.raises(SourceError, match="MOTIONPIPE_SOURCE_CACHE"):
         fetch_source_file(url, "x.skeleton", digest)
+
+
+def test_group_by_sizes_of_a_remote_source_come_from_its_listing(tmp_path, memory_url):
+    """A stage grouping a remote source by byte size plans without reading or fetching the files."""
+    from pipeline import Array, Input, Schema, Source, stage
+    from pipeline.planner import Availability, Planner
+    from pipeline.remote_sources import scan_remote_source
+    from pipeline.sources import scan_source
+
+    fs = fsspec.filesystem("memory")
+    payload = {"a.txt": b"1 2 3", "b.txt": b"4 5 6 7 8 9", "c.txt": b""}
+    for rel, data in payload.items():
+        fs.pipe_file(f"{memory_url[len('memory:/'):]}/raw/{rel}", data)
+        (tmp_path / rel).write_bytes(data)
+    source = Source("raw", pattern="*.txt")
+    remote = scan_remote_source(source, f"{memory_url}/raw", {})
+    local = scan_source(source, tmp_path, {})
+    expected = {rel[:-4]: len(data) for rel, data in payload.items()}
+    assert {c: f.size for c, f in remote.files.items()} == expected == {c: f.size for c, f in local.files.items()}
+
+    seen = {}
+
+    def by_size(clip_ids, params, sizes):
+        seen.update(sizes)
+        return {"all": list(clip_ids)}
+
+    @stage(name="grouped", version="1", inputs={"raw": Input("raw")}, output=Schema(name="sizes", version="1", body=Array("float64", (None,))), granularity="group",
+           group_by=by_size)
+    def grouped(raw, group_id):
+        return None
+
+    planner = Planner.__new__(Planner)  # _group needs neither the manifest nor the store for sources
+    avail = Availability(files=remote.files, is_source=True)
+    assert planner._group(grouped, None, avail, sorted(remote.files)) == {"all": ["a", "b", "c"]}
+    assert seen == expected
+    assert not (tmp_path / "source-cache").exists()  # nothing was fetched
+
+
+
+def test_the_source_cache_is_trimmed_least_recently_used_first(tmp_path, memory_url, monkeypatch):
+    import os
+
+    from pipeline import remote_sources as rs
+
+    fs = fsspec.filesystem("memory")
+    copies = {}
+    for i in range(4):
+        data = bytes([i]) * 1000
+        url = f"{memory_url}/raw/f{i}.bin"
+        fs.pipe_file(url[len("memory:/"):], data)
+        copies[i] = (url, f"f{i}.bin", hashlib.sha256(data).hexdigest())
+    monkeypatch.setattr(rs, "CACHE_GRACE_S", 0.0)
+    local = {}
+    for i in range(3):
+        local[i] = rs.fetch_source_file(*copies[i])
+        os.utime(local[i], (1000.0 + i, 1000.0 + i))  # f0 oldest
+    os.utime(local[0], (5000.0, 5000.0))  # ... until f0 is used again: f1 is now the oldest
+    monkeypatch.setenv("MOTIONPIPE_SOURCE_CACHE_BYTES", "2500")  # room for two 1,000-byte copies
+    local[3] = rs.fetch_source_file(*copies[3])
+    kept = {p.name for p in (tmp_path / "source-cache").rglob("*.bin")}
+    assert kept == {"f0.bin", "f3.bin"}  # f1 and f2, the least recently used, made room
+    assert rs.fetch_source_file(*copies[1]) == local[1]  # a trimmed copy is simply fetched again
+    os.utime(local[3], (1.0, 1.0))
+    assert rs.fetch_source_file(*copies[3]) == local[3] and os.path.getmtime(local[3]) > 1000  # a hit is a use
+    monkeypatch.setattr(rs, "CACHE_GRACE_S", 3600.0)  # recently used copies are never trimmed
+    assert rs.trim_cache(str(tmp_path / "source-cache"), 0) == 0
+    monkeypatch.setenv("MOTIONPIPE_SOURCE_CACHE_BYTES", "lots")
+    with pytest.raises(SourceError, match="MOTIONPIPE_SOURCE_CACHE_BYTES must be a number"):
+        rs.cache_limit()
