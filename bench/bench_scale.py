@@ -75,6 +75,7 @@ class PeakRss:
         self.root = psutil.Process(pid)
         self.coordinator = 0
         self.worker = 0
+        self.worker_peak_at = 0.0  # wall-clock time (time.time()) at which the worker peak was reached
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, args=(every,), daemon=True)
         self._thread.start()
@@ -86,7 +87,9 @@ class PeakRss:
             try:
                 self.coordinator = max(self.coordinator, self.root.memory_info().rss)
                 for child in self.root.children(recursive=True):
-                    self.worker = max(self.worker, child.memory_info().rss)
+                    rss = child.memory_info().rss
+                    if rss > self.worker:
+                        self.worker, self.worker_peak_at = rss, time.time()
             except psutil.Error:
                 pass
             self._stop.wait(every)
@@ -112,14 +115,21 @@ def motionpipe(ws: Path, *args: str, log_json: bool = False) -> tuple[float, sub
 
 
 def stage_times(stderr: str) -> list[dict]:
-    """The ``stage_end`` events of a ``--log-json`` run."""
-    events = []
+    """The ``stage_end`` events of a ``--log-json`` run, each with its ``start`` time added."""
+    events, starts = [], {}
     for line in stderr.splitlines():
         if line.startswith("{"):
             event = json.loads(line)
-            if event.get("event") == "stage_end":
-                events.append(event)
+            if event.get("event") == "stage_start":
+                starts[event["stage"]] = event["time"]
+            elif event.get("event") == "stage_end":
+                events.append(dict(event, start=starts.get(event["stage"], event["time"])))
     return events
+
+
+def stage_at(events: list[dict], when: float) -> str:
+    """The stage that was running at wall-clock time ``when`` ("" if none was)."""
+    return next((e["stage"] for e in events if e["start"] <= when <= e["time"]), "")
 
 
 def tree_size(folder: Path) -> tuple[int, int]:
@@ -178,7 +188,7 @@ def main() -> None:
         cold_s, cold, rss = motionpipe(ws, "run", log_json=True)
         events = stage_times(cold.stderr)
         print(f"cold run: {cold_s:.1f} s; peak RSS coordinator {mib(rss.coordinator)}, largest worker "
-              f"{mib(rss.worker)}")
+              f"{mib(rss.worker)} (reached during {stage_at(events, rss.worker_peak_at) or 'no stage'})")
         for e in sorted(events, key=lambda e: -e["seconds"])[:12]:
             if e["executed"] or e["seconds"] > 0.05:
                 print(f"  {e['stage']:<24} {e['seconds']:8.2f} s  {e['executed']:>7} executed")
