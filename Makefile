@@ -54,14 +54,14 @@ bench: $(STAMP)
 	$(PY) bench/bench_scale.py --scale 0.01
 
 # `make lock` (docs/environment.md): a fresh venv from the package registry alone (pyproject's
-# dependencies with the test and dask extras, torch exactly 2.13.0), frozen to plain name==version
+# dependencies with the test, dask and s3 extras, torch exactly 2.13.0), frozen to plain name==version
 # pins. Never freeze an environment that holds hand-installed wheels: pip writes those as file URLs.
 LOCKENV := build/lockenv
 lock:
 	rm -rf $(LOCKENV)
 	$(PYTHON) -m venv $(LOCKENV)
 	$(LOCKENV)/bin/python -m pip install --quiet --disable-pip-version-check --no-cache-dir \
-	  torch==2.13.0 setuptools==84.2.1 -e '.[test,dask]'
+	  torch==2.13.0 setuptools==84.2.1 -e '.[test,dask,s3]'
 	$(LOCKENV)/bin/python -m pip freeze --all --exclude-editable | grep -v '^pip==' > $(LOCKENV)/requirements.lock
 	MOTIONPIPE_LOCK_FILE=$(LOCKENV)/requirements.lock $(LOCKENV)/bin/python -m pytest -q -p no:cacheprovider tests/test_lock.py
 	mv $(LOCKENV)/requirements.lock requirements.lock

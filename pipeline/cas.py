@@ -130,6 +130,40 @@ class BlobStore:
         except FileNotFoundError:
             return 0
 
+    # -- sharing one blob folder between workspaces (see pipeline.inspect.gc) --------------------
+    def write_refs(self, name: str, digests: set[str]) -> None:
+        """Publish the digests workspace ``name`` references (``refs/<name>.txt``, atomically)."""
+        folder = self.root / "refs"
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f".{name}.{os.getpid()}.{self._token}"
+        tmp.write_text("".join(f"{d}\n" for d in sorted(digests)))
+        os.replace(tmp, folder / f"{name}.txt")
+
+    def read_refs(self, exclude: str) -> tuple[int, set[str]]:
+        """(how many other workspaces published refs, the union of their digests)."""
+        folder = self.root / "refs"
+        found: set[str] = set()
+        others = 0
+        for path in sorted(folder.glob("*.txt")) if folder.is_dir() else []:
+            if path.stem != exclude:
+                others += 1
+                found.update(path.read_text().split())
+        return others, found
+
+    def recent(self, seconds: float) -> set[str]:
+        """Digests of blobs written in the last ``seconds`` seconds."""
+        import time
+
+        cutoff = time.time() - seconds
+        found: set[str] = set()
+        if self.cas.is_dir():
+            for prefix in os.scandir(self._cas):
+                if prefix.is_dir():
+                    for entry in os.scandir(prefix.path):
+                        if entry.stat().st_mtime >= cutoff:
+                            found.add(entry.name)
+        return found
+
     def clear_tmp(self) -> int:
         """Drop temporary files left by killed writers (call only under the run lock)."""
         removed = 0

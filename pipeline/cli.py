@@ -72,6 +72,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         if summary.failures or any(s.quarantined for s in summary.stages):
             print("  see 'motionpipe quarantine list'; fixed inputs rerun by themselves, "
                   "or pass --retry-quarantined")
+        if summary.store_error:
+            print(f"  stopped: the blob store failed ({summary.store_error}); nothing was quarantined for it, "
+                  f"run again when it is back")
         if summary.aborted:
             print("  stopped at the first failure (--fail-fast)")
         for note, stages in _grouped_notes({s.stage: s.note for s in summary.stages if s.note}):
@@ -207,7 +210,7 @@ def cmd_gc(args: argparse.Namespace) -> int:
 
     ws = _workspace(args)
     forget = tuple(args.forget_stage or ())
-    removed, freed = gc(ws, dry_run=args.dry_run, forget=forget)
+    removed, freed = gc(ws, dry_run=args.dry_run, forget=forget, grace=args.grace)
     verb = "would remove" if args.dry_run else "removed"
     print(f"{verb} {removed} unreferenced blobs ({freed} bytes)")
     left = {s: n for s, n in orphan_stages(ws).items() if s not in forget}
@@ -335,6 +338,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true")
     p.add_argument("--forget-stage", action="append", metavar="NAME",
                    help="first drop the outputs of this stage, which the DAG no longer defines (repeatable)")
+    p.add_argument("--grace", type=float, default=3600.0, metavar="SECONDS",
+                   help="when other workspaces share the blob store, keep blobs younger than this (default 3600)")
     p.set_defaults(func=cmd_gc)
 
     p = sub.add_parser("quarantine", help="clips that failed, with the reason")

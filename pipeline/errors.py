@@ -27,3 +27,7 @@ class StoreLockedError(MotionpipeError):
 
 class SourceError(MotionpipeError):
     """A source tree cannot be scanned (duplicate clip ids, unreadable file)."""
+
+
+class StoreError(MotionpipeError):
+    """The blob store cannot be reached or refused an operation (not a fault of any clip)."""

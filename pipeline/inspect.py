@@ -153,9 +153,18 @@ def verify(ws: Workspace, repair: bool = False, reporter: Reporter | None = None
     return problems, len(stored)
 
 
-def gc(ws: Workspace, dry_run: bool = False, forget: tuple[str, ...] = ()) -> tuple[int, int]:
+SHARED_GRACE_S = 3600.0  # gc keeps blobs this young when other workspaces share the blob store
+
+
+def gc(ws: Workspace, dry_run: bool = False, forget: tuple[str, ...] = (),
+       grace: float = SHARED_GRACE_S) -> tuple[int, int]:
     """Delete blobs no current output references (under the run lock). ``forget``: stages the
-    workspace's DAG no longer defines whose outputs are dropped first (see :func:`orphan_stages`)."""
+    workspace's DAG no longer defines whose outputs are dropped first (see :func:`orphan_stages`).
+
+    A blob store shared by several workspaces (the same ``store.blobs`` folder or bucket) is safe:
+    each run publishes the digests its workspace references under ``refs/``, and gc keeps every
+    digest any workspace published, plus, when there are others, every blob younger than ``grace``
+    seconds (another workspace's run may be writing blobs it has not published yet)."""
     lock = StoreLock(ws.store)
     lock.acquire("motionpipe gc")
     try:
@@ -170,10 +179,16 @@ def gc(ws: Workspace, dry_run: bool = False, forget: tuple[str, ...] = ()) -> tu
                 if not dry_run:
                     for stage in forget:
                         m.forget_stage(stage)
-            keep = {d for (d,) in m.db.execute("SELECT digest FROM outputs WHERE stage NOT IN (%s)"
-                                               % ",".join("?" * len(forget)), forget)} if dry_run and forget \
-                else {d for (d,) in m.db.execute("SELECT digest FROM outputs")}
+            rows = m.db.execute("SELECT stage, digest FROM outputs").fetchall()
+            keep = {d for stage, d in rows if not (dry_run and stage in forget)}
             blobs = ws.blobs
+            name = m.workspace_id()
+            if not dry_run:
+                blobs.write_refs(name, keep)
+            others, theirs = blobs.read_refs(exclude=name)
+            keep |= theirs
+            if others and grace > 0:
+                keep |= blobs.recent(grace)
             garbage = [d for d in blobs.digests() if d not in keep]
             freed = 0
             for d in garbage:

@@ -397,6 +397,21 @@ class Manifest:
         self.db.execute("DELETE FROM outputs WHERE stage=? AND unit=?", (stage, unit))
         self.db.execute("DELETE FROM quarantine WHERE stage=? AND unit=?", (stage, unit))
 
+    def workspace_id(self) -> str:
+        """A random name for this workspace, made once (the name of its refs in a shared blob store)."""
+        import secrets
+
+        row = self.db.execute("SELECT value FROM meta WHERE key='workspace_id'").fetchone()
+        if row is None:
+            with self:
+                self.db.execute("INSERT OR IGNORE INTO meta VALUES('workspace_id', ?)", (secrets.token_hex(8),))
+            row = self.db.execute("SELECT value FROM meta WHERE key='workspace_id'").fetchone()
+        return row[0]
+
+    def referenced_digests(self) -> set[str]:
+        """Every digest a current output points to."""
+        return {d for (d,) in self.db.execute("SELECT digest FROM outputs")}
+
     def forget_stage(self, stage: str) -> int:
         """Drop every head, output, quarantine record and note of ``stage`` (one that no DAG
         defines any more), so ``gc`` can free its blobs; the action cache stays. Returns the

@@ -19,7 +19,7 @@ from typing import Any
 
 from . import faults
 from .dag import Dag
-from .errors import ConfigError
+from .errors import ConfigError, StoreError
 from .executors import make_executor
 from .keys import StaticKey
 from .manifest import ActionRecord, Manifest
@@ -40,6 +40,7 @@ from .workspace import Workspace
 
 
 STOPPED = "run stopped (--fail-fast)"  # the skip note of stages a --fail-fast run never reached
+STORE_STOPPED = "run stopped (the blob store failed)"
 NOTICE_LINES = 10  # notices printed per stage and run; the rest are counted (all kept, `motionpipe notices`)
 
 
@@ -83,6 +84,7 @@ class RunSummary:
     stages: list[StageSummary]
     failures: list[tuple[str, str, str]]  # (stage, unit, message)
     aborted: bool = False
+    store_error: str = ""  # the blob store failed: the run stopped, nothing was quarantined for it
 
     @property
     def executed(self) -> int:
@@ -90,7 +92,7 @@ class RunSummary:
 
     @property
     def ok(self) -> bool:
-        return not self.failures and not self.aborted and not any(s.quarantined for s in self.stages)
+        return not (self.failures or self.aborted or self.store_error or any(s.quarantined for s in self.stages))
 
 
 def _ingredients(static: StaticKey) -> dict[str, str]:
@@ -115,6 +117,7 @@ class Runner:
         self.stop = False
         self.recorded: set[str] = set()  # stages whose clean state this run recorded
         self.notices_seen = 0  # notices of the stage being run (NOTICE_LINES of them are printed)
+        self.store_error = ""  # first blob-store failure: stops the run without quarantining anything
         self._executor: Executor | None = None
 
     # -- executor lifecycle ---------------------------------------------------------------
@@ -153,8 +156,11 @@ class Runner:
         params = self.ws.bind_params(dag, self.opt.dag)
         statics = self.ws.static_keys(dag, params)
         self._check_process_local()
-        self.ws.blobs.ensure()
-        self.ws.blobs.clear_tmp()
+        try:
+            self.ws.blobs.ensure()
+            self.ws.blobs.clear_tmp()
+        except Exception as exc:  # noqa: BLE001 - any backend error: one line naming the store
+            raise StoreError(f"blob store {self.ws.blobs.location}: {type(exc).__name__}: {exc}") from None
         if self.kind == "dask" and self.ws.config.address:  # size batches for the cluster's workers
             self.workers = getattr(self.executor(), "workers", self.workers)
         run_id = manifest.start_run(self.opt.command, dag.name, self.kind, self.workers)
@@ -178,7 +184,7 @@ class Runner:
             selected = dag.upstream(self.opt.stages) if self.opt.stages else dag.stages
             for st in selected:
                 if self.stop:
-                    summaries.append(StageSummary(st.name, skipped=STOPPED))
+                    summaries.append(StageSummary(st.name, skipped=STORE_STOPPED if self.store_error else STOPPED))
                     continue
                 t0 = time.perf_counter()
                 with paused_gc():
@@ -187,8 +193,9 @@ class Runner:
                 avail[st.name] = self._availability(plan, manifest, avail)
                 summaries.append(summary)
             self._record_stages(run_id, summaries)
-            manifest.confirm_stage_states(self.ws.blobs.signature(), planner.cas_signature,
-                                          planner.verified_states | self.recorded)
+            if not self.store_error:  # an unreachable store cannot be listed; nothing is confirmed then
+                manifest.confirm_stage_states(self.ws.blobs.signature(), planner.cas_signature,
+                                              planner.verified_states | self.recorded)
         except BaseException:
             self._record_stages(run_id, summaries)
             manifest.finish_run(run_id, "error", sum(s.executed for s in summaries),
@@ -196,7 +203,12 @@ class Runner:
             raise
         finally:
             self._reset_executor()
-        result = RunSummary(run_id, summaries, self.failures, aborted=self.stop)
+        result = RunSummary(run_id, summaries, self.failures, aborted=self.stop and not self.store_error,
+                            store_error=self.store_error)
+        # What this workspace references, for gc of a blob store other workspaces share (a no-op
+        # run changed nothing the last published refs do not hold; gc publishes them too).
+        if not self.store_error and any(s.executed or s.cached or s.removed or s.blocked for s in summaries):
+            self.ws.blobs.write_refs(self.manifest.workspace_id(), self.manifest.referenced_digests())
         status = "ok" if result.ok else ("aborted" if self.stop else "failed")
         manifest.finish_run(run_id, status, result.executed, sum(s.cached for s in summaries),
                             sum(s.failed for s in summaries))
@@ -205,7 +217,7 @@ class Runner:
     def _record_stages(self, run_id: int, summaries: list[StageSummary]) -> None:
         """Every stage's counts and note of this run, in one transaction (not one per stage)."""
         self.manifest.record_stages(run_id, [(s.stage, s.executed, s.cached, s.fresh, s.failed, s.seconds, s.note)
-                                             for s in summaries if s.skipped != STOPPED])
+                                             for s in summaries if s.skipped not in (STOPPED, STORE_STOPPED)])
 
     def _availability(self, plan: StagePlan, manifest: Manifest,
                       upstream: dict[str, Availability]) -> Availability:
@@ -387,6 +399,12 @@ class Runner:
                         code_digest=static.code.digest, params_digest=static.params_digest,
                         env_digest=static.env_digest, schema=static.schema, schema_version=static.schema_version,
                         seconds=res.seconds, inputs=u.lineage, outputs=res.outputs))
+                elif res.store_error:  # the clip stays stale: the next run does it, no --retry-quarantined
+                    if not self.store_error:
+                        self.store_error = f"{st.name} {res.unit}: {res.message}"
+                        self.reporter.message(f"error: blob store failed ({self.store_error}); stopping, "
+                                              f"nothing is quarantined for it: run again when it is back")
+                    self.stop = True
                 else:
                     self._fail(plan, u, res.error_type, res.message, res.traceback)
                     summary.failed += 1

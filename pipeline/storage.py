@@ -180,6 +180,43 @@ class FsspecBlobStore:
     def digests(self) -> list[str]:
         return sorted(self.digest_set())
 
+    # -- sharing one bucket between workspaces (see pipeline.inspect.gc) -------------------------
+    def write_refs(self, name: str, digests: set[str]) -> None:
+        """Publish the digests workspace ``name`` references (``refs/<name>.txt``; one PUT)."""
+        self.fs.pipe_file(f"{self.root}/refs/{name}.txt", "".join(f"{d}\n" for d in sorted(digests)).encode())
+
+    def read_refs(self, exclude: str) -> tuple[int, set[str]]:
+        """(how many other workspaces published refs, the union of their digests)."""
+        found: set[str] = set()
+        others = 0
+        for key in sorted(self._listing(f"{self.root}/refs")):
+            name = key.rsplit("/", 1)[-1]
+            if name.endswith(".txt") and name[:-4] != exclude:
+                others += 1
+                found.update(self.fs.cat_file(key).decode().split())
+        return others, found
+
+    def recent(self, seconds: float) -> set[str]:
+        """Digests of blobs written in the last ``seconds`` seconds (from the listing's times)."""
+        import datetime
+        import time
+
+        cutoff = time.time() - seconds
+        self.fs.invalidate_cache(self.cas)
+        try:
+            listing = self.fs.find(self.cas, detail=True)
+        except FileNotFoundError:
+            return set()
+        found: set[str] = set()
+        for key, info in listing.items():
+            when = info.get("LastModified") or info.get("mtime") or info.get("created")
+            if isinstance(when, datetime.datetime):
+                when = when.timestamp()
+            name = key.rsplit("/", 1)[-1]
+            if _DIGEST.match(name) and (when is None or float(when) >= cutoff):  # no time known: keep it
+                found.add(name)
+        return found
+
     def digest_set(self) -> set[str]:
         """Every stored digest (one recursive listing of ``cas/``)."""
         names = (key.rsplit("/", 1)[-1] for key in self._listing(self.cas))

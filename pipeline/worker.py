@@ -57,6 +57,12 @@ class ItemResult:
     message: str = ""
     traceback: str = ""
     notices: list[str] = field(default_factory=list)  # pipeline.notice() messages of the call
+    store_error: bool = False  # the blob store (or a remote source) failed, not the clip: never quarantined
+
+
+class StoreUnavailable(Exception):
+    """A blob-store or remote-source operation failed (unreachable, timed out, refused): the clip's
+    inputs are not at fault, so the runner stops without quarantining it."""
 
 
 def pin_thread_environment() -> None:
@@ -173,10 +179,20 @@ def _collecting_notices() -> Iterator[list[str]]:
                     warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
 
+def _from_store(what: str, call: Any, *args: Any) -> Any:
+    """``call(*args)``, with any failure of the storage layer raised as :class:`StoreUnavailable`."""
+    try:
+        return call(*args)
+    except Exception as exc:  # noqa: BLE001 - any backend error (OSError, botocore, aiohttp, ...)
+        if isinstance(exc, StoreUnavailable):
+            raise
+        raise StoreUnavailable(f"{what}: {type(exc).__name__}: {exc}") from exc
+
+
 def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemResult:
     start = time.perf_counter()
     try:
-        kwargs = {port: _resolve(store, ref) for port, ref in item.inputs.items()}
+        kwargs = {port: _from_store(f"reading input {port!r}", _resolve, store, ref) for port, ref in item.inputs.items()}
         if "params" in stage.wants:
             kwargs["params"] = params
         if "clip_id" in stage.wants:
@@ -189,11 +205,14 @@ def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemRes
                 stage.output.validate(out)
                 data, codec = encode(out)
                 del out  # a generator's child can go before the next one is made
-                digest = store.put(data)
+                digest = _from_store("writing a blob", store.put, data)
                 faults.checkpoint("after_blob_write")
                 produced.append((clip, digest, len(data), codec))
         return ItemResult(item.unit, item.key, True, time.perf_counter() - start, outputs=sorted(produced),
                           notices=notices)
+    except StoreUnavailable as exc:  # not the clip's fault: the runner stops, the clip stays to do
+        return ItemResult(item.unit, item.key, False, time.perf_counter() - start, error_type="StoreUnavailable",
+                          message=str(exc), traceback=traceback.format_exc(), store_error=True)
     except Exception as exc:  # a failing clip is quarantined, the run goes on
         return ItemResult(item.unit, item.key, False, time.perf_counter() - start,
                           error_type=type(exc).__name__, message=str(exc) or type(exc).__name__,
