@@ -65,15 +65,28 @@ def _check_address(address: str) -> None:
 
 class MotionpipeWorkerPlugin(WorkerPlugin):
     """Worker set-up: import paths, one thread per library, and (LocalCluster worker processes)
-    exit when the coordinator process disappears."""
+    exit when the coordinator process disappears. On an existing cluster it also checks every
+    worker's environment, late joiners included: a worker whose library versions differ from the
+    coordinator's is refused (closed, and its tasks rescheduled) before it runs any work."""
 
     name = "motionpipe"
 
-    def __init__(self, python_path: list[str], coordinator: tuple[int, float] | None = None):
+    def __init__(self, python_path: list[str], coordinator: tuple[int, float] | None = None,
+                 expected: dict[str, object] | None = None, libraries: list[str] | tuple[str, ...] = ()):
         self.python_path = list(python_path)
         self.coordinator = coordinator
+        self.expected = expected
+        self.libraries = list(libraries)
 
     def setup(self, worker: Any) -> None:
+        if self.expected is not None:
+            why = environment_difference(self.expected, _worker_environment(self.libraries))
+            if why:
+                worker._motionpipe_refused = why
+                logging.getLogger("distributed.worker").error(
+                    "motionpipe: refusing worker %s: environment differs from the coordinator's (%s)", worker.address, why)
+                worker.loop.add_callback(worker.close, reason=f"motionpipe: environment differs ({why})")
+                return
         pin_thread_environment()
         limit_threads()
         add_import_paths(self.python_path)
@@ -84,6 +97,26 @@ class MotionpipeWorkerPlugin(WorkerPlugin):
 
 def _worker_environment(libraries: list[str]) -> dict[str, object]:
     return environment(libraries)
+
+
+def environment_difference(mine: dict[str, Any], theirs: dict[str, Any]) -> str:
+    """What differs between two :func:`~pipeline.environment.environment` descriptions ("" if nothing)."""
+    if theirs == mine:
+        return ""
+    diff = sorted(k for k in mine["libraries"] if mine["libraries"][k] != theirs["libraries"].get(k))
+    what = ", ".join(f"{k} {theirs['libraries'].get(k)} vs {mine['libraries'][k]}" for k in diff)
+    if theirs["python"] != mine["python"] or theirs["machine"] != mine["machine"]:
+        what = f"{theirs['python']}/{theirs['machine']} vs {mine['python']}/{mine['machine']}; " + what
+    return what or "library set"
+
+
+def _on_checked_worker(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """Run ``fn`` unless this worker was refused (then the scheduler runs the task elsewhere)."""
+    from distributed import Reschedule, get_worker
+
+    if getattr(get_worker(), "_motionpipe_refused", ""):
+        raise Reschedule()
+    return fn(*args, **kwargs)
 
 
 class DaskExecutor(Executor):
@@ -120,28 +153,28 @@ class DaskExecutor(Executor):
             self.shutdown()
             raise
         try:
-            self._client.register_plugin(MotionpipeWorkerPlugin(list(python_path), coordinator))
+            if address:
+                self._check_environment(list(env_libraries))  # a clear error before anything is set up
+            expected = environment(list(env_libraries)) if address else None
+            self._client.register_plugin(MotionpipeWorkerPlugin(list(python_path), coordinator, expected,
+                                                                list(env_libraries)))
             self._default_workers = max(1, workers)
             # Results are gathered on the client's event loop as tasks finish, several at a time (one
             # blocking ``result()`` per task from a callback thread would serialise the round trips).
             self._done = as_completed(loop=self._client.loop, with_results=True, raise_errors=False)
             self._drainer = threading.Thread(target=self._drain, daemon=True, name="motionpipe-dask-results")
             self._drainer.start()
-            if address:
-                self._check_environment(list(env_libraries))
         except BaseException:
             self.shutdown()
             raise
 
     def _check_environment(self, libraries: list[str]) -> None:
-        """Workers of an existing cluster must match the coordinator's environment, or cache keys lie."""
+        """Workers of an existing cluster must match the coordinator's environment, or cache keys lie
+        (workers that join later are checked by the plugin)."""
         mine = environment(libraries)
         for worker, theirs in sorted(self._client.run(_worker_environment, libraries).items()):
-            if theirs != mine:
-                diff = sorted(k for k in mine["libraries"] if mine["libraries"][k] != theirs["libraries"].get(k))  # type: ignore[index]
-                what = ", ".join(f"{k} {theirs['libraries'].get(k)} vs {mine['libraries'][k]}" for k in diff)  # type: ignore[index]
-                if theirs["python"] != mine["python"] or theirs["machine"] != mine["machine"]:
-                    what = f"{theirs['python']}/{theirs['machine']} vs {mine['python']}/{mine['machine']}; " + what
+            what = environment_difference(mine, theirs)
+            if what:
                 raise MotionpipeError(f"dask worker {worker}: environment differs from the coordinator's "
                                       f"({what}); install the same requirements.lock on every worker")
 
@@ -157,7 +190,7 @@ class DaskExecutor(Executor):
     def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
         future: Future = Future()
         future.set_running_or_notify_cancel()
-        task = self._client.submit(fn, *args, pure=False, retries=TASK_RETRIES, **kwargs)
+        task = self._client.submit(_on_checked_worker, fn, *args, pure=False, retries=TASK_RETRIES, **kwargs)
         with self._lock:
             self._pending[task.key] = (task, future)
         self._done.add(task)

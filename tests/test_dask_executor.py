@@ -329,3 +329,42 @@ def test_a_task_whose_worker_keeps_dying_ends_as_killed_worker_in_bounded_time()
             assert time.monotonic() - start < 120
         finally:
             ex.shutdown()
+
+
+def _where() -> str:
+    from distributed import get_worker
+
+    return get_worker().address
+
+
+def test_a_worker_joining_late_with_another_environment_is_refused_before_it_works(monkeypatch):
+    import time
+
+    from distributed import LocalCluster
+
+    from pipeline import dask_executor
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                      scheduler_port=0) as cluster:
+        ex = dask_executor.DaskExecutor(1, address=cluster.scheduler_address)
+        try:
+            first = set(cluster.scheduler.workers)
+            real = dask_executor._worker_environment
+
+            def older_numpy(libraries):  # what a worker with another install reports
+                env = real(libraries)
+                return {**env, "libraries": {**env["libraries"], "numpy": "1.0.0"}}
+
+            monkeypatch.setattr(dask_executor, "_worker_environment", older_numpy)
+            cluster.scale(2)  # a worker joins after the coordinator's check
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline and len(cluster.workers) < 2:
+                time.sleep(0.05)
+            time.sleep(1.0)
+            ran_on = {f.result(timeout=30) for f in [ex.submit(_where) for _ in range(8)]}
+            assert ran_on <= first  # no task ran on the late worker
+            late = [w for w in cluster.workers.values() if w.address not in first]
+            assert late and all(getattr(w, "_motionpipe_refused", "").startswith("numpy 1.0.0 vs") for w in late)
+            assert set(cluster.scheduler.workers) == first  # the refused worker left the cluster
+        finally:
+            ex.shutdown()
