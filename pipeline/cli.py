@@ -72,9 +72,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         if summary.failures or any(s.quarantined for s in summary.stages):
             print("  see 'motionpipe quarantine list'; fixed inputs rerun by themselves, "
                   "or pass --retry-quarantined")
-        if summary.store_error:
-            print(f"  stopped: the blob store failed ({summary.store_error}); nothing was quarantined for it, "
-                  f"run again when it is back")
+        if summary.stopped_by:
+            print(f"  stopped: {summary.stopped_by}; nothing was quarantined for it, run again when it is back")
         if summary.aborted:
             print("  stopped at the first failure (--fail-fast)")
         for note, stages in _grouped_notes({s.stage: s.note for s in summary.stages if s.note}):

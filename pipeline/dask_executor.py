@@ -178,6 +178,11 @@ class DaskExecutor(Executor):
                 raise MotionpipeError(f"dask worker {worker}: environment differs from the coordinator's "
                                       f"({what}); install the same requirements.lock on every worker")
 
+    def lost(self) -> str:
+        """Why the cluster is unusable ("" while the client is connected to its scheduler)."""
+        status = getattr(self._client, "status", "running")
+        return "" if status == "running" else f"the Dask client is {status!r}: the scheduler is gone or unreachable"
+
     @property
     def workers(self) -> int:
         """Worker threads in the cluster now (for batch sizing); the configured count if none yet."""

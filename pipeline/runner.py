@@ -40,7 +40,7 @@ from .workspace import Workspace
 
 
 STOPPED = "run stopped (--fail-fast)"  # the skip note of stages a --fail-fast run never reached
-STORE_STOPPED = "run stopped (the blob store failed)"
+STORE_STOPPED = "run stopped (the blob store or the executor failed)"
 NOTICE_LINES = 10  # notices printed per stage and run; the rest are counted (all kept, `motionpipe notices`)
 
 
@@ -84,7 +84,7 @@ class RunSummary:
     stages: list[StageSummary]
     failures: list[tuple[str, str, str]]  # (stage, unit, message)
     aborted: bool = False
-    store_error: str = ""  # the blob store failed: the run stopped, nothing was quarantined for it
+    stopped_by: str = ""  # the blob store or the executor failed: the run stopped, nothing was quarantined for it
 
     @property
     def executed(self) -> int:
@@ -92,7 +92,7 @@ class RunSummary:
 
     @property
     def ok(self) -> bool:
-        return not (self.failures or self.aborted or self.store_error or any(s.quarantined for s in self.stages))
+        return not (self.failures or self.aborted or self.stopped_by or any(s.quarantined for s in self.stages))
 
 
 def _ingredients(static: StaticKey) -> dict[str, str]:
@@ -117,7 +117,7 @@ class Runner:
         self.stop = False
         self.recorded: set[str] = set()  # stages whose clean state this run recorded
         self.notices_seen = 0  # notices of the stage being run (NOTICE_LINES of them are printed)
-        self.store_error = ""  # first blob-store failure: stops the run without quarantining anything
+        self.stopped_by = ""  # the first infrastructure failure: stops the run without quarantining anything
         self._executor: Executor | None = None
 
     # -- executor lifecycle ---------------------------------------------------------------
@@ -184,7 +184,7 @@ class Runner:
             selected = dag.upstream(self.opt.stages) if self.opt.stages else dag.stages
             for st in selected:
                 if self.stop:
-                    summaries.append(StageSummary(st.name, skipped=STORE_STOPPED if self.store_error else STOPPED))
+                    summaries.append(StageSummary(st.name, skipped=STORE_STOPPED if self.stopped_by else STOPPED))
                     continue
                 t0 = time.perf_counter()
                 with paused_gc():
@@ -193,7 +193,7 @@ class Runner:
                 avail[st.name] = self._availability(plan, manifest, avail)
                 summaries.append(summary)
             self._record_stages(run_id, summaries)
-            if not self.store_error:  # an unreachable store cannot be listed; nothing is confirmed then
+            if not self.stopped_by:  # an unreachable store cannot be listed; nothing is confirmed then
                 manifest.confirm_stage_states(self.ws.blobs.signature(), planner.cas_signature,
                                               planner.verified_states | self.recorded)
         except BaseException:
@@ -203,11 +203,11 @@ class Runner:
             raise
         finally:
             self._reset_executor()
-        result = RunSummary(run_id, summaries, self.failures, aborted=self.stop and not self.store_error,
-                            store_error=self.store_error)
+        result = RunSummary(run_id, summaries, self.failures, aborted=self.stop and not self.stopped_by,
+                            stopped_by=self.stopped_by)
         # What this workspace references, for gc of a blob store other workspaces share (a no-op
         # run changed nothing the last published refs do not hold; gc publishes them too).
-        if not self.store_error and any(s.executed or s.cached or s.removed or s.blocked for s in summaries):
+        if not self.stopped_by and any(s.executed or s.cached or s.removed or s.blocked for s in summaries):
             self.ws.blobs.write_refs(self.manifest.workspace_id(), self.manifest.referenced_digests())
         status = "ok" if result.ok else ("aborted" if self.stop else "failed")
         manifest.finish_run(run_id, status, result.executed, sum(s.cached for s in summaries),
@@ -295,6 +295,15 @@ class Runner:
         self.reporter.stage_end(st.name, summary.counts())
         return summary
 
+    def _stop_for(self, detail: str, what: str) -> None:
+        """Stop the run for a failure of the infrastructure (the blob store, the executor): nothing
+        is quarantined for it, so the next run does the rest without --retry-quarantined."""
+        if not self.stopped_by:
+            self.stopped_by = f"{what}: {detail}"
+            self.reporter.message(f"error: {what} ({detail}); stopping, nothing is quarantined for it: "
+                                  f"run again when it is back")
+        self.stop = True
+
     def _fail(self, plan: StagePlan, u: UnitPlan, error_type: str, message: str, tb: str) -> None:
         ports: dict[str, dict[str, str | None]] = {}
         for port, clip, _, digest in u.lineage:
@@ -353,6 +362,10 @@ class Runner:
             if error is None:
                 self._commit(plan, future.result(), by_unit, summary)
                 continue
+            lost = getattr(self._executor, "lost", lambda: "")() if self._executor is not None else ""
+            if lost:  # the executor itself is gone (a Dask scheduler killed): not the clips' fault
+                self._stop_for(f"{st.name}: {lost}", "the Dask scheduler is lost")
+                continue
             # The worker died (or the executor failed): which clip caused it is unknown, so each
             # clip of the batch is retried alone; one that fails alone is quarantined.
             if isinstance(error, BrokenProcessPool):
@@ -400,11 +413,7 @@ class Runner:
                         env_digest=static.env_digest, schema=static.schema, schema_version=static.schema_version,
                         seconds=res.seconds, inputs=u.lineage, outputs=res.outputs))
                 elif res.store_error:  # the clip stays stale: the next run does it, no --retry-quarantined
-                    if not self.store_error:
-                        self.store_error = f"{st.name} {res.unit}: {res.message}"
-                        self.reporter.message(f"error: blob store failed ({self.store_error}); stopping, "
-                                              f"nothing is quarantined for it: run again when it is back")
-                    self.stop = True
+                    self._stop_for(f"{st.name} {res.unit}: {res.message}", "blob store failed")
                 else:
                     self._fail(plan, u, res.error_type, res.message, res.traceback)
                     summary.failed += 1

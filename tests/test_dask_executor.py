@@ -368,3 +368,70 @@ def test_a_worker_joining_late_with_another_environment_is_refused_before_it_wor
             assert set(cluster.scheduler.workers) == first  # the refused worker left the cluster
         finally:
             ex.shutdown()
+
+
+def _start(*args: str, code: Path) -> subprocess.Popen:
+    """A ``dask scheduler`` / ``dask worker`` process that can import the workspace's stage code
+    (the scheduler unpickles task graphs too)."""
+    import os
+
+    return subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(code)}, cwd=REPO)
+
+
+def _wait_for_port(port: int, timeout: float = 60) -> None:
+    import socket
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.1)
+    raise AssertionError(f"nothing listens on 127.0.0.1:{port}")
+
+
+def test_the_scheduler_killed_mid_run_stops_cleanly_and_the_next_run_resumes(toy, make_toy):
+    """An external scheduler is SIGKILLed while clips are in flight: the run stops with a clear
+    message, no clip is quarantined as if its inputs were bad, and a run on a new scheduler resumes
+    without --retry-quarantined and reaches the digests of a run that never failed."""
+    import socket
+    import time
+
+    def free_port() -> int:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return s.getsockname()[1]
+
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = [_start("distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", str(port),
+                    "--no-dashboard", code=toy.root / "code")]
+    try:
+        _wait_for_port(port)
+        procs.append(_start("distributed.cli.dask_worker", address, "--nthreads", "1", "--no-dashboard",
+                            code=toy.root / "code"))
+        set_executor(toy.root, address=address)
+        toy.set_params("[params.parse]\nsleep_s = 0.5")
+        run = toy.popen("run", "--executor", "dask",
+                        env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "3s"})
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not list((toy.root / ".motionpipe" / "cas").rglob("*")):
+            time.sleep(0.05)  # until the first blob: clips are in flight
+        procs[0].kill()
+        out, err = run.communicate(timeout=180)
+        assert run.returncode != 0 and time.monotonic() < deadline + 180
+        log = out + err
+        assert "error: the Dask scheduler is lost" in log and "nothing is quarantined for it" in log, log
+        assert "no quarantined clips" in toy.cli("quarantine", "list").stdout, log
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait(timeout=30)
+    again = toy.run("--executor", "serial")  # a fresh executor: the rest of the work, nothing retried
+    assert "executed" in again.stdout and "quarantined" not in again.stdout
+    ref = make_toy("reference")
+    ref.set_params("[params.parse]\nsleep_s = 0.5")
+    ref.run("--executor", "serial")
+    assert content(toy.root) == content(ref.root)
