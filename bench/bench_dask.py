@@ -11,6 +11,10 @@ Not a test: it prints figures. Two parts:
    so the stage times are execution only (plus planning and commits). Target: >= 1.7x on 2 cores.
 2. **Overhead** per action on trivial stages (``bench/_toy.py``, as ``bench_executor_overhead.py``):
    process vs Dask, 2 workers, automatic batch size and batch size 1, steady state.
+3. **S3** (``--skip`` leaves it out; needs ``moto[server]`` and ``s3fs``): blobs on a local moto S3
+   server, trivial stages and the CPU-bound ``features`` stage, Dask with 1 and 2 workers, then
+   20 and 100 ms added to every request by a delaying proxy (``tests/latency_proxy.py``): clips/s,
+   MB/s of blobs written, and S3 requests per unit.
 
     .venv/bin/python bench/bench_dask.py                  # 256 clips x 2000 frames; 2000 trivial clips
     .venv/bin/python bench/bench_dask.py --clips 32 --frames 1000 --trivial 1000 --repeat 1
@@ -206,6 +210,51 @@ def overhead(root: Path, args: argparse.Namespace) -> None:
     print(f"  dask no-op task round trip (submit -> result, one at a time): {round_trip_ms():.1f} ms")
 
 
+def s3(root: Path, args: argparse.Namespace) -> None:
+    """Blobs on a local S3-protocol server, with 0 / 20 / 100 ms added per request."""
+    import fsspec
+    from moto.server import ThreadedMotoServer
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    from latency_proxy import LatencyProxy
+
+    import logging
+
+    logging.getLogger("werkzeug").setLevel(logging.ERROR)  # moto's server logs every request
+    server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    port = server.get_host_and_port()[1]
+    creds = {"AWS_ACCESS_KEY_ID": "bench", "AWS_SECRET_ACCESS_KEY": "bench", "AWS_DEFAULT_REGION": "us-east-1",
+             "AWS_EC2_METADATA_DISABLED": "true", "FSSPEC_S3_KEY": "bench", "FSSPEC_S3_SECRET": "bench"}
+    os.environ.update(creds)
+    code, raw = root / "s3-code", root / "s3-raw"
+    _toy.write_code(code, 1)
+    _toy.write_sources(raw, args.s3_clips)
+    print(f"s3: {args.s3_clips} clips x 1 trivial stage, blobs on a moto S3 server (127.0.0.1), Dask worker processes")
+    try:
+        for delay, workers in ((0.0, 1), (0.0, 2), (0.02, 2), (0.1, 2)):
+            proxy = LatencyProxy(port, delay)
+            endpoint = f"http://127.0.0.1:{proxy.start()}"
+            os.environ["FSSPEC_S3_ENDPOINT_URL"] = endpoint  # worker processes read it at import
+            fsspec.config.conf["s3"] = {"endpoint_url": endpoint, "key": "bench", "secret": "bench"}
+            fs = fsspec.filesystem("s3", skip_instance_cache=True)
+            bucket = f"bench-{int(delay * 1000)}-{workers}"
+            fs.mkdir(bucket)
+            ws = root / f"s3-{bucket}"
+            ws.mkdir()
+            _toy.write_toml(ws, code=str(code), raw=str(raw), executor="dask", workers=workers)
+            toml = ws / "pipeline.toml"
+            toml.write_text(toml.read_text().replace("[store]\n", f'[store]\nblobs = "s3://{bucket}"\n', 1))
+            summary, _, wall = timed_run(ws, "dask", workers, None, ["numpy", _toy.STAGE_PACKAGE + ".chain"])
+            stored = sum(info["size"] for info in fs.find(f"{bucket}/cas", detail=True).values())
+            print(f"  +{delay * 1000:3.0f} ms, {workers} worker(s): {summary.executed / wall:6.1f} clips/s, "
+                  f"{stored / wall / 1e3:6.1f} kB/s of blobs, {proxy.requests / max(summary.executed, 1):4.1f} "
+                  f"requests/unit ({wall:.1f} s)", flush=True)
+            proxy.stop()
+    finally:
+        server.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--clips", type=int, default=256, help="clips of the CPU-bound stages (default 256)")
@@ -214,17 +263,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeat", type=int, default=2, help="runs per configuration (best / median; default 2)")
     p.add_argument("--executors", default="dask,process",
                    help="executors of the speed-up part (default dask,process: process is the reference)")
-    p.add_argument("--skip", choices=["speedup", "overhead"], help="leave one part out")
+    p.add_argument("--skip", choices=["speedup", "overhead", "s3"], action="append", default=[],
+                   help="leave a part out (repeatable)")
+    p.add_argument("--s3-clips", type=int, default=200, help="clips of the S3 part (default 200)")
     p.add_argument("--dir", help="parent folder of the temporary workspaces (default /dev/shm or temp)")
     args = p.parse_args(argv)
     args.repeat = max(1, args.repeat)
     root = _toy.make_temp_dir(_toy.pick_base_dir(args.dir, 512 << 20), "motionpipe-bench-dask-")
     try:
         print(f"cpus: {os.cpu_count()}; workspaces under {root}")
-        if args.skip != "speedup":
+        if "speedup" not in args.skip:
             speedup(root, args)
-        if args.skip != "overhead":
+        if "overhead" not in args.skip:
             overhead(root, args)
+        if "s3" not in args.skip:
+            s3(root, args)
         return 0
     finally:
         _toy.remove_tree(root)

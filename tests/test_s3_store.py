@@ -210,3 +210,22 @@ def test_the_s3_server_stopping_mid_run_quarantines_nothing_and_the_next_run_com
     ref.set_params("[params.parse]\nsleep_s = 0.4")  # the same keys: only the store differs
     ref.cli("run")
     assert _content(toy.root) == _content(ref.root)
+
+
+def test_a_slow_link_to_the_s3_server_still_gives_the_same_build(s3, s3_server, toy, make_toy, monkeypatch):
+    """100 ms added to every request (a local delaying proxy): the run completes, same digests."""
+    from latency_proxy import LatencyProxy
+
+    proxy = LatencyProxy(int(s3_server.rsplit(":", 1)[1]), 0.1)
+    endpoint = f"http://127.0.0.1:{proxy.start()}"
+    try:
+        env = {"FSSPEC_S3_ENDPOINT_URL": endpoint}
+        toy.edit("pipeline.toml", "[store]\n", f'[store]\nblobs = "s3://{BUCKET}/slow-{proxy.port}"\n')
+        out = toy.cli("run", env=env, timeout=600)
+        assert "executed" in out.stdout and "failed" not in out.stdout
+        assert proxy.requests > 50  # the traffic really went through the delay
+    finally:
+        proxy.stop()
+    ref = make_toy("reference")
+    ref.cli("run")
+    assert _content(toy.root) == _content(ref.root)
