@@ -40,7 +40,7 @@ from .workspace import Workspace
 
 
 STOPPED = "run stopped (--fail-fast)"  # the skip note of stages a --fail-fast run never reached
-STORE_STOPPED = "run stopped (the blob store or the executor failed)"
+INFRA_STOPPED = "run stopped (the blob store or the executor failed)"
 NOTICE_LINES = 10  # notices printed per stage and run; the rest are counted (all kept, `motionpipe notices`)
 
 
@@ -184,7 +184,7 @@ class Runner:
             selected = dag.upstream(self.opt.stages) if self.opt.stages else dag.stages
             for st in selected:
                 if self.stop:
-                    summaries.append(StageSummary(st.name, skipped=STORE_STOPPED if self.stopped_by else STOPPED))
+                    summaries.append(StageSummary(st.name, skipped=INFRA_STOPPED if self.stopped_by else STOPPED))
                     continue
                 t0 = time.perf_counter()
                 with paused_gc():
@@ -217,7 +217,7 @@ class Runner:
     def _record_stages(self, run_id: int, summaries: list[StageSummary]) -> None:
         """Every stage's counts and note of this run, in one transaction (not one per stage)."""
         self.manifest.record_stages(run_id, [(s.stage, s.executed, s.cached, s.fresh, s.failed, s.seconds, s.note)
-                                             for s in summaries if s.skipped not in (STOPPED, STORE_STOPPED)])
+                                             for s in summaries if s.skipped not in (STOPPED, INFRA_STOPPED)])
 
     def _availability(self, plan: StagePlan, manifest: Manifest,
                       upstream: dict[str, Availability]) -> Availability:

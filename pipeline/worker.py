@@ -19,6 +19,7 @@ from typing import Any, Iterator
 from . import faults
 from .cas import BlobStore
 from .codec import decode, encode
+from .errors import MotionpipeError
 from .sources import SourceFile
 from .stage import GLOBAL_UNIT, Notice, Stage, load_stage
 
@@ -183,9 +184,9 @@ def _from_store(what: str, call: Any, *args: Any) -> Any:
     """``call(*args)``, with any failure of the storage layer raised as :class:`StoreUnavailable`."""
     try:
         return call(*args)
+    except (StoreUnavailable, MotionpipeError):  # ours already say what is wrong (a source file changed)
+        raise
     except Exception as exc:  # noqa: BLE001 - any backend error (OSError, botocore, aiohttp, ...)
-        if isinstance(exc, StoreUnavailable):
-            raise
         raise StoreUnavailable(f"{what}: {type(exc).__name__}: {exc}") from exc
 
 

@@ -335,3 +335,28 @@ def test_the_source_cache_is_trimmed_least_recently_used_first(tmp_path, memory_
     monkeypatch.setenv("MOTIONPIPE_SOURCE_CACHE_BYTES", "lots")
     with pytest.raises(SourceError, match="MOTIONPIPE_SOURCE_CACHE_BYTES must be a number"):
         rs.cache_limit()
+
+
+def test_a_store_failure_is_not_the_clips_fault_but_a_changed_source_file_is(tmp_path, memory_url):
+    """run_item tells the runner which failures quarantine a clip: a remote source file that changed
+    since the scan does (SourceError, as before); a blob store that cannot serve a blob does not."""
+    from pipeline import Array, Input, Schema, stage
+    from pipeline.worker import Item, run_item
+
+    @stage(name="echo", version="1", inputs={"raw": Input("raw")}, output=Schema(
+        name="echo", version="1", body=Array("uint8", (None,))))
+    def echo(raw):
+        import numpy as np
+
+        return np.frombuffer(raw.read_bytes(), dtype=np.uint8)
+
+    fs = fsspec.filesystem("memory")
+    url = f"{memory_url}/raw/a.txt"
+    fs.pipe_file(url[len("memory:/"):], b"now")
+    store = BlobStore(tmp_path / "store")
+    store.ensure()
+    changed = run_item(echo, None, store, Item("a", "k", {"raw": ("file", url, "a.txt", hashlib.sha256(b"then").hexdigest())}))
+    assert not changed.ok and not changed.store_error and changed.error_type == "SourceError"
+    missing = run_item(echo, None, store, Item("a", "k", {"raw": ("blob", "0" * 64)}))
+    assert not missing.ok and missing.store_error and missing.error_type == "StoreUnavailable"
+    assert "reading input 'raw'" in missing.message
