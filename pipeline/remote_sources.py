@@ -7,7 +7,7 @@ rescan costs one listing and re-reads only changed files.
 
 Stages still receive a ``SourceFile`` with a local ``.path``: a worker fetches a remote file into a
 content-addressed cache (``$MOTIONPIPE_SOURCE_CACHE``, default ``<tmp>/motionpipe-sources-<uid>``)
-under ``<ab>/<digest>/<file name>``, checks its sha256 against the scanned digest, and reuses it
+under ``<ab>/<digest>/<relative path>``, checks its sha256 against the scanned digest, and reuses it
 afterwards. The cache trusts nothing it did not check: every hit is re-hashed, and a copy whose bytes
 no longer match its digest is replaced by a fresh fetch (written to a temporary file, verified, then
 ``os.replace``d, so a crash never leaves a partial file under the final name). The default folder
@@ -159,12 +159,11 @@ def fetch_source_file(url: str, rel: str, digest: str) -> str:
     the remote bytes changed since the scan. A cached copy is re-hashed on every call; one that does
     not match (tampered, corrupted) is replaced by a fresh, verified fetch."""
     root = _ready_cache_root()
-    folder = os.path.join(root, digest[:2], digest)
-    local = os.path.join(folder, os.path.basename(rel) or "file")
+    local = os.path.join(root, digest[:2], digest, *_cache_parts(rel))
     if _local_copy_matches(local, digest):
         _touch(local)
         return local
-    os.makedirs(folder, exist_ok=True)
+    os.makedirs(os.path.dirname(local), exist_ok=True)
     fs, path = _fs_and_root(url)
     tmp = f"{local}.{os.getpid()}.{secrets.token_hex(4)}.part"
     h = hashlib.sha256()
@@ -185,6 +184,16 @@ def fetch_source_file(url: str, rel: str, digest: str) -> str:
             os.unlink(tmp)
     trim_cache(root, cache_limit())
     return local
+
+
+def _cache_parts(rel: str) -> list[str]:
+    """The copy's path under its digest folder: the source-relative path itself, so that
+    ``path[:-len(rel)]`` is a root and readers that check or parse the relative path work (a path
+    with ``..``, an absolute one or an empty one keeps only its file name)."""
+    parts = [p for p in rel.replace("\\", "/").split("/") if p not in ("", ".")]
+    if not parts or ".." in parts or rel.startswith("/"):
+        return [os.path.basename(rel) or "file"]
+    return parts
 
 
 def cache_limit() -> int:
@@ -215,10 +224,12 @@ def trim_cache(root: str, limit: int, now: float | None = None) -> int:
         for digest in os.scandir(prefix.path):
             if not digest.is_dir(follow_symlinks=False):
                 continue
-            for f in os.scandir(digest.path):
-                if f.is_file(follow_symlinks=False) and not f.name.endswith(".part"):
-                    st = f.stat(follow_symlinks=False)
-                    entries.append((st.st_mtime, st.st_size, f.path))
+            for folder, _, names in os.walk(digest.path):
+                for name in names:
+                    if not name.endswith(".part"):
+                        path = os.path.join(folder, name)
+                        st = os.lstat(path)
+                        entries.append((st.st_mtime, st.st_size, path))
     total = sum(size for _, size, _ in entries)
     if total <= limit:
         return 0
@@ -229,8 +240,14 @@ def trim_cache(root: str, limit: int, now: float | None = None) -> int:
             break
         try:
             os.unlink(path)
-            os.rmdir(os.path.dirname(path))
-        except OSError:  # gone already, or the folder still holds another name of the same bytes
+        except OSError:  # gone already
             pass
+        folder = os.path.dirname(path)
+        while len(folder) > len(root) + 3:  # empty folders up to the <ab> prefix go too
+            try:
+                os.rmdir(folder)
+            except OSError:  # not empty: another name of the same bytes
+                break
+            folder = os.path.dirname(folder)
         freed += size
     return freed

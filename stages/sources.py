@@ -109,15 +109,29 @@ def _joints_from_model(record, model: dict):
        inputs={"pickle": Input("uestc"), "names": Input("uestc_names"), "frames": Input("uestc_frames"),
                "classes": Input("uestc_classes")},
        output=CLIP_SCHEMA, expand=True)
-def uestc_clips(pickle: SourceFile, names: SourceFile, frames: SourceFile, classes: SourceFile) -> dict:
+def uestc_clips(pickle: SourceFile, names: SourceFile, frames: SourceFile, classes: SourceFile):
     """The ACTOR UESTC release (pickle + info/*.txt, all four in the key): one clip per kept video,
-    yielded one at a time (the engine stores each before the next is made)."""
+    yielded one at a time (the engine stores each before the next is made). The reader wants the
+    release's folder: the four files' own when they sit in one (a local source), else a temporary
+    folder of links to them (a remote source's verified copies live apart)."""
     import os
+    import tempfile
 
     from stages.readers.uestc import UESTCReader
 
-    reader = UESTCReader(os.path.dirname(pickle.path), digest=pickle.digest)
-    return ((rec.clip_id, rec.validate().to_record()) for rec in reader)
+    files = (pickle, names, frames, classes)
+    roots = {_source_root(f) for f in files}
+    if len(roots) == 1:
+        reader = UESTCReader(os.path.dirname(pickle.path), digest=pickle.digest)
+        yield from ((rec.clip_id, rec.validate().to_record()) for rec in reader)
+        return
+    with tempfile.TemporaryDirectory(prefix="motionpipe-uestc-") as folder:
+        for f in files:
+            target = os.path.join(folder, *f.rel.split("/"))
+            os.makedirs(os.path.dirname(target), exist_ok=True)
+            os.symlink(os.path.abspath(f.path), target)
+        reader = UESTCReader(os.path.dirname(os.path.join(folder, *pickle.rel.split("/"))), digest=pickle.digest)
+        yield from ((rec.clip_id, rec.validate().to_record()) for rec in reader)
 
 
 # -- Human3.6M --------------------------------------------------------------------------------

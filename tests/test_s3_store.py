@@ -229,3 +229,37 @@ def test_a_slow_link_to_the_s3_server_still_gives_the_same_build(s3, s3_server, 
     ref = make_toy("reference")
     ref.cli("run")
     assert _content(toy.root) == _content(ref.root)
+
+
+def _synthetic_on_s3(root: Path, template: Path, fs, url: str) -> Path:
+    """A copy of the synthetic workspace ``template`` whose every source folder and blobs are on S3."""
+    import re
+
+    shutil.copytree(template, root, ignore=shutil.ignore_patterns(".motionpipe", "raw"))
+    fs.put(str(template / "raw") + "/", url[len("s3://"):] + "/raw/", recursive=True)
+    toml = root / "pipeline.toml"
+    text = re.sub(r'path = "raw/', f'path = "{url}/raw/', toml.read_text())
+    toml.write_text(text.replace("[store]\n", f'[store]\nblobs = "{url}/store"\n', 1))
+    return root
+
+
+@pytest.mark.slow
+def test_the_synthetic_workspace_on_s3_builds_and_exports_as_a_local_one(s3, tmp_path):
+    """`init --synthetic` (every source), its `sources` DAG on S3 blobs and S3 sources with Dask
+    worker processes: the same state digest as the local build, and a byte-identical export."""
+    pytest.importorskip("distributed")
+    fs, url = s3
+    local = tmp_path / "local"
+    subprocess.run([sys.executable, "-m", "pipeline", "init", str(local), "--synthetic"], check=True, cwd=REPO,
+                   capture_output=True)
+    remote = _synthetic_on_s3(tmp_path / "remote", local, fs, url)
+    mp(local, "-q", "run", "--dag", "sources", "--executor", "serial")
+    mp(remote, "-q", "run", "--dag", "sources", "--executor", "dask", "--workers", "2")
+    assert _content(remote) == _content(local)
+    assert _state(remote) == _state(local)
+    exports = []
+    for root in (local, remote):
+        out = root / "actor_humanact12.pkl"
+        mp(root, "export", "actor-pkl", "--view", "actor_humanact12", "--out", str(out))
+        exports.append(out.read_bytes())
+    assert exports[0] == exports[1] and len(exports[0]) > 1000
