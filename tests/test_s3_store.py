@@ -213,10 +213,11 @@ def test_the_s3_server_stopping_mid_run_quarantines_nothing_and_the_next_run_com
 
 
 def test_a_slow_link_to_the_s3_server_still_gives_the_same_build(s3, s3_server, toy, make_toy, monkeypatch):
-    """100 ms added to every request (a local delaying proxy): the run completes, same digests."""
+    """30 ms added to every request (a local delaying proxy; bench_dask.py measures 20 and 100 ms):
+    the run completes, with the same digests."""
     from latency_proxy import LatencyProxy
 
-    proxy = LatencyProxy(int(s3_server.rsplit(":", 1)[1]), 0.1)
+    proxy = LatencyProxy(int(s3_server.rsplit(":", 1)[1]), 0.03)
     endpoint = f"http://127.0.0.1:{proxy.start()}"
     try:
         env = {"FSSPEC_S3_ENDPOINT_URL": endpoint}
