@@ -212,32 +212,19 @@ def overhead(root: Path, args: argparse.Namespace) -> None:
 
 def s3(root: Path, args: argparse.Namespace) -> None:
     """Blobs on a local S3-protocol server, with 0 / 20 / 100 ms added per request."""
-    import fsspec
-    from moto.server import ThreadedMotoServer
+    from _s3 import local_s3, use_endpoint
 
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
     from latency_proxy import LatencyProxy
 
-    import logging
-
-    logging.getLogger("werkzeug").setLevel(logging.ERROR)  # moto's server logs every request
-    server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
-    server.start()
-    port = server.get_host_and_port()[1]
-    creds = {"AWS_ACCESS_KEY_ID": "bench", "AWS_SECRET_ACCESS_KEY": "bench", "AWS_DEFAULT_REGION": "us-east-1",
-             "AWS_EC2_METADATA_DISABLED": "true", "FSSPEC_S3_KEY": "bench", "FSSPEC_S3_SECRET": "bench"}
-    os.environ.update(creds)
     code, raw = root / "s3-code", root / "s3-raw"
     _toy.write_code(code, 1)
     _toy.write_sources(raw, args.s3_clips)
     print(f"s3: {args.s3_clips} clips x 1 trivial stage, blobs on a moto S3 server (127.0.0.1), Dask worker processes")
-    try:
+    with local_s3() as port:
         for delay, workers in ((0.0, 1), (0.0, 2), (0.02, 2), (0.1, 2)):
             proxy = LatencyProxy(port, delay)
-            endpoint = f"http://127.0.0.1:{proxy.start()}"
-            os.environ["FSSPEC_S3_ENDPOINT_URL"] = endpoint  # worker processes read it at import
-            fsspec.config.conf["s3"] = {"endpoint_url": endpoint, "key": "bench", "secret": "bench"}
-            fs = fsspec.filesystem("s3", skip_instance_cache=True)
+            fs = use_endpoint(f"http://127.0.0.1:{proxy.start()}")
             bucket = f"bench-{int(delay * 1000)}-{workers}"
             fs.mkdir(bucket)
             ws = root / f"s3-{bucket}"
@@ -251,8 +238,6 @@ def s3(root: Path, args: argparse.Namespace) -> None:
                   f"{stored / wall / 1e3:6.1f} kB/s of blobs, {proxy.requests / max(summary.executed, 1):4.1f} "
                   f"requests/unit ({wall:.1f} s)", flush=True)
             proxy.stop()
-    finally:
-        server.stop()
 
 
 def main(argv: list[str] | None = None) -> int:

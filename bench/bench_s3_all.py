@@ -3,46 +3,73 @@
 workers): wall time of each, whether the state digests agree, and whether the HumanML3D exports
 are byte-identical (docs/scale-out.md). About 6 minutes on 2 cores.
 
-    .venv/bin/python bench/bench_s3_all.py /tmp/s3-all      # the folder is emptied first
+    .venv/bin/python bench/bench_s3_all.py build/s3-all      # the folder is emptied first
 """
-import hashlib, os, re, shutil, subprocess, sys, time
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
 from pathlib import Path
 
-import fsspec
-from moto.server import ThreadedMotoServer
+from _s3 import local_s3, use_endpoint
 
 REPO = Path(__file__).resolve().parent.parent
-root = Path(sys.argv[1] if len(sys.argv) > 1 else "build/s3-all").resolve()
-shutil.rmtree(root, ignore_errors=True); root.mkdir(parents=True)
-import logging; logging.getLogger("werkzeug").setLevel(logging.ERROR)
-server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False); server.start()
-endpoint = "http://127.0.0.1:%d" % server.get_host_and_port()[1]
-env = {**os.environ, "AWS_ACCESS_KEY_ID": "t", "AWS_SECRET_ACCESS_KEY": "t", "AWS_DEFAULT_REGION": "us-east-1",
-       "AWS_EC2_METADATA_DISABLED": "true", "FSSPEC_S3_ENDPOINT_URL": endpoint, "FSSPEC_S3_KEY": "t", "FSSPEC_S3_SECRET": "t"}
-os.environ.update(env)
-fsspec.config.conf["s3"] = {"endpoint_url": endpoint, "key": "t", "secret": "t"}
-fs = fsspec.filesystem("s3"); fs.mkdir("allcheck")
-def mp(*a):
-    t = time.perf_counter(); out = subprocess.run([sys.executable, "-m", "pipeline", *a], cwd=REPO, env=env, capture_output=True, text=True)
-    print(" ".join(a[:4]), "->", out.returncode, f"{time.perf_counter() - t:.0f} s", out.stdout.strip().splitlines()[:1], out.stderr[-300:] if out.returncode else "")
+BUCKET = "allcheck"
+
+
+def motionpipe(*args: str) -> subprocess.CompletedProcess:
+    """``python -m pipeline ARGS``, printed with its exit code, wall time and first line."""
+    start = time.perf_counter()
+    out = subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=REPO, capture_output=True, text=True)
+    first = out.stdout.strip().splitlines()[:1]
+    print(" ".join(args[:4]), "->", out.returncode, f"{time.perf_counter() - start:.0f} s", first,
+          out.stderr[-300:] if out.returncode else "", flush=True)
     return out
-local, remote = root / "local", root / "remote"
-mp("init", str(local), "--synthetic")
-shutil.copytree(local, remote, ignore=shutil.ignore_patterns(".motionpipe", "raw"))
-fs.put(str(local / "raw") + "/", "allcheck/raw/", recursive=True)
-toml = remote / "pipeline.toml"
-toml.write_text(re.sub(r'path = "raw/', 'path = "s3://allcheck/raw/', toml.read_text()).replace("[store]\n", '[store]\nblobs = "s3://allcheck/store"\n', 1))
-mp("-C", str(local), "-q", "run", "--executor", "process", "--workers", "2")
-mp("-C", str(remote), "-q", "run", "--executor", "process", "--workers", "2")
-stamps = [subprocess.run([sys.executable, "-m", "pipeline.stamp", str(w)], cwd=REPO, env=env, capture_output=True, text=True).stdout.strip() for w in (local, remote)]
-print("state digests equal:", stamps[0] == stamps[1], stamps)
-digests = []
-for w in (local, remote):
-    mp("-C", str(w), "export", "hml3d", "--out", str(w / "HumanML3D"))
+
+
+def state_digest(ws: Path) -> str:
+    return subprocess.run([sys.executable, "-m", "pipeline.stamp", str(ws)], cwd=REPO, capture_output=True,
+                          text=True).stdout.strip()
+
+
+def export_digest(ws: Path) -> str:
+    """sha256 over the relative paths and bytes of the workspace's HumanML3D export."""
+    motionpipe("-C", str(ws), "export", "hml3d", "--out", str(ws / "HumanML3D"))
     h = hashlib.sha256()
-    for p in sorted((w / "HumanML3D").rglob("*")):
-        if p.is_file():
-            h.update(str(p.relative_to(w)).encode()); h.update(p.read_bytes())
-    digests.append(h.hexdigest())
-print("hml3d exports identical:", digests[0] == digests[1], digests)
-server.stop()
+    for path in sorted((ws / "HumanML3D").rglob("*")):
+        if path.is_file():
+            h.update(str(path.relative_to(ws)).encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def main() -> None:
+    root = Path(sys.argv[1] if len(sys.argv) > 1 else "build/s3-all").resolve()
+    shutil.rmtree(root, ignore_errors=True)
+    root.mkdir(parents=True)
+    local, remote = root / "local", root / "remote"
+    with local_s3() as port:
+        fs = use_endpoint(f"http://127.0.0.1:{port}")
+        fs.mkdir(BUCKET)
+        motionpipe("init", str(local), "--synthetic")
+        shutil.copytree(local, remote, ignore=shutil.ignore_patterns(".motionpipe", "raw"))
+        fs.put(str(local / "raw") + "/", f"{BUCKET}/raw/", recursive=True)
+        toml = remote / "pipeline.toml"
+        text = re.sub(r'path = "raw/', f'path = "s3://{BUCKET}/raw/', toml.read_text())
+        toml.write_text(text.replace("[store]\n", f'[store]\nblobs = "s3://{BUCKET}/store"\n', 1))
+        for ws in (local, remote):
+            motionpipe("-C", str(ws), "-q", "run", "--executor", "process", "--workers", "2")
+        stamps = [state_digest(ws) for ws in (local, remote)]
+        print("state digests equal:", stamps[0] == stamps[1], stamps)
+        exports = [export_digest(ws) for ws in (local, remote)]
+        print("hml3d exports identical:", exports[0] == exports[1], exports)
+
+
+if __name__ == "__main__":
+    main()

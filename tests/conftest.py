@@ -87,19 +87,24 @@ class ToyWorkspace:
             return {(s, c): d for s, c, d in db.execute("SELECT stage, clip, digest FROM outputs")}
 
     def content(self) -> dict:
-        from pipeline.manifest import Manifest
-
-        m = Manifest(self.root / ".motionpipe" / "manifest.sqlite", readonly=True)
-        try:
-            return m.dump_content()
-        finally:
-            m.close()
+        return manifest_content(self.root)
 
     def blob(self, digest: str) -> Path:
         return self.root / ".motionpipe" / "cas" / digest[:2] / digest
 
     def plan(self, *args: str) -> list[dict]:
         return json.loads(self.cli("plan", "--json", *args).stdout)
+
+
+def manifest_content(root: Path) -> dict:
+    """The sorted content rows of the manifest of the workspace at ``root`` (for parity checks)."""
+    from pipeline.manifest import Manifest
+
+    m = Manifest(root / ".motionpipe" / "manifest.sqlite", readonly=True)
+    try:
+        return m.dump_content()
+    finally:
+        m.close()
 
 
 @pytest.fixture

@@ -25,6 +25,15 @@ class LatencyProxy:
         return self.port
 
     def stop(self) -> None:
+        """Close every connection while the loop still runs, then stop it."""
+
+        async def cancel_connections() -> None:
+            tasks = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+
+        asyncio.run_coroutine_threadsafe(cancel_connections(), self._loop).result(10)
         self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(10)
 
@@ -57,4 +66,7 @@ class LatencyProxy:
             finally:
                 dst.close()
 
-        await asyncio.gather(pipe(reader, up_writer, self.delay_s, True), pipe(up_reader, writer, 0.0, False))
+        try:
+            await asyncio.gather(pipe(reader, up_writer, self.delay_s, True), pipe(up_reader, writer, 0.0, False))
+        except asyncio.CancelledError:  # stop(): the connection is closed by its pipes
+            pass

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO
+from conftest import REPO, manifest_content
 
 pytest.importorskip("distributed")
 
@@ -70,16 +70,6 @@ def set_executor(ws: Path, **keys: object) -> None:
     toml.write_text(text.replace("[executor]\n", "[executor]\n" + lines, 1))
 
 
-def content(ws: Path) -> dict:
-    from pipeline.manifest import Manifest
-
-    m = Manifest(ws / ".motionpipe" / "manifest.sqlite", readonly=True)
-    try:
-        return m.dump_content()
-    finally:
-        m.close()
-
-
 def output_bytes(ws: Path, stage: str | None = None) -> dict[tuple[str, str], str]:
     """(stage, clip) -> sha256 of the blob bytes on disk."""
     with sqlite3.connect(ws / ".motionpipe" / "manifest.sqlite") as db:
@@ -108,7 +98,7 @@ def test_serial_process_and_dask_give_identical_manifests_and_shards(demo_templa
         if extra:
             set_executor(ws, **extra)
         cli(ws, "-q", "run", "--executor", kind, "--workers", str(workers), "--batch-size", "3")
-        results[name] = (content(ws), output_bytes(ws))
+        results[name] = (manifest_content(ws), output_bytes(ws))
         with sqlite3.connect(ws / ".motionpipe" / "manifest.sqlite") as db:
             assert db.execute("SELECT executor FROM runs").fetchall() == [(kind,)]
     ref_content, ref_bytes = results["serial"]
@@ -163,7 +153,7 @@ def test_killed_worker_is_replaced_and_each_unit_is_recorded_once(tmp_path):
     # The same keys and bytes as a run in which no worker died.
     ref = _killer_workspace(tmp_path / "ref", marker=marker)
     cli(ref, "-q", "run", "--executor", "serial")
-    assert content(ref) == content(ws)
+    assert manifest_content(ref) == manifest_content(ws)
 
 
 def test_stage_exception_on_a_dask_worker_is_quarantined_as_locally(toy, make_toy):
@@ -434,4 +424,4 @@ def test_the_scheduler_killed_mid_run_stops_cleanly_and_the_next_run_resumes(toy
     ref = make_toy("reference")
     ref.set_params("[params.parse]\nsleep_s = 0.5")
     ref.run("--executor", "serial")
-    assert content(toy.root) == content(ref.root)
+    assert toy.content() == ref.content()

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO
+from conftest import REPO, manifest_content
 
 moto_server = pytest.importorskip("moto.server")
 s3fs = pytest.importorskip("s3fs")
@@ -77,16 +77,6 @@ def mp(root: Path, *args: str, check: bool = True) -> subprocess.CompletedProces
     return out
 
 
-def _content(root: Path) -> dict:
-    from pipeline.manifest import Manifest
-
-    m = Manifest(root / ".motionpipe" / "manifest.sqlite", readonly=True)
-    try:
-        return m.dump_content()
-    finally:
-        m.close()
-
-
 def _state(root: Path) -> str:
     return subprocess.run([sys.executable, "-m", "pipeline.stamp", str(root)], capture_output=True, text=True,
                           cwd=REPO, check=True).stdout.strip()
@@ -102,7 +92,7 @@ def test_a_workspace_on_s3_matches_a_local_build(s3, tmp_path, executor):
     remote = _on_s3(tmp_path / "remote", fs, url)
     out = mp(remote, "-q", "run", "--executor", executor, "--workers", "2")
     assert "151 executed" in out.stdout
-    assert _content(remote) == _content(local)  # same keys, lineage and digests
+    assert manifest_content(remote) == manifest_content(local)  # same keys, lineage and digests
     assert _state(remote) == _state(local)
     stored = {k.rsplit("/", 1)[-1] for k in fs.find(f"{url[5:]}/store/cas")}
     local_blobs = {p.name for p in (local / ".motionpipe" / "cas").rglob("*") if p.is_file()}
@@ -209,7 +199,7 @@ def test_the_s3_server_stopping_mid_run_quarantines_nothing_and_the_next_run_com
     ref = make_toy("reference")
     ref.set_params("[params.parse]\nsleep_s = 0.4")  # the same keys: only the store differs
     ref.cli("run")
-    assert _content(toy.root) == _content(ref.root)
+    assert toy.content() == ref.content()
 
 
 def test_a_slow_link_to_the_s3_server_still_gives_the_same_build(s3, s3_server, toy, make_toy, monkeypatch):
@@ -229,7 +219,7 @@ def test_a_slow_link_to_the_s3_server_still_gives_the_same_build(s3, s3_server, 
         proxy.stop()
     ref = make_toy("reference")
     ref.cli("run")
-    assert _content(toy.root) == _content(ref.root)
+    assert toy.content() == ref.content()
 
 
 def _synthetic_on_s3(root: Path, template: Path, fs, url: str) -> Path:
@@ -256,7 +246,7 @@ def test_the_synthetic_workspace_on_s3_builds_and_exports_as_a_local_one(s3, tmp
     remote = _synthetic_on_s3(tmp_path / "remote", local, fs, url)
     mp(local, "-q", "run", "--dag", "sources", "--executor", "serial")
     mp(remote, "-q", "run", "--dag", "sources", "--executor", "dask", "--workers", "2")
-    assert _content(remote) == _content(local)
+    assert manifest_content(remote) == manifest_content(local)
     assert _state(remote) == _state(local)
     exports = []
     for root in (local, remote):
