@@ -113,20 +113,20 @@ DEMO_CLIPS = 16  # per source; from 16 on, the NTU-Xpose train split has the 2+ 
 
 
 def example_workspace(root: Path, clips: int = DEMO_CLIPS, seed: int = 0) -> dict[str, str]:
-    """Every synthetic source (``motionpipe synth`` with ``xpose``) under ``root/raw``; returns the
+    """Every synthetic source (``motionpipe synth`` with ``expose``) under ``root/raw``; returns the
     ``[sources]`` paths. One workspace has one ``[sources.ntu]`` and one ``[sources.humanact12]``
     folder for every DAG, so the Xpose set's Kinect files and HumanAct12 clips are moved into
     ``raw/ntu`` and ``raw/humanact12`` beside the others (a name both sets use is an error)."""
     from dags.sources import example_workspace as sources_example
-    from stages.synth.datasets import SOURCES
-    from stages.synth.xpose_dataset import synth_xpose
+    from stages.datasets import expose
+    from stages.datasets.catalogue import synthesize
 
     paths = sources_example(root, clips, seed)
+    synthesize(root / "raw", [expose.DATASET.name], clips, seed)  # as `motionpipe synth --sources ... expose`
     xpose = root / "raw" / "xpose"
-    synth_xpose(xpose, clips, seed * 1000 + len(SOURCES))  # as `motionpipe synth --sources ... xpose`
     for sub, into in (("ntu", paths["ntu"]), ("humanact12", paths["humanact12"])):
         _move_files(xpose / sub, root / into)
-    paths.update({"expose": "raw/xpose/expose", "expose_humanact12": "raw/xpose/expose_humanact12"})
+    paths.update(expose.DATASET.example_paths)
     return paths
 
 

@@ -9,30 +9,24 @@ from pathlib import Path
 
 from dags import views
 from dags.ntu_xpose import xpose_body_model
-from pipeline import Dag, Input, Source
-from stages import sources as s
+from pipeline import Dag, Input
 from stages import xpose_stages as xs
-from stages.declare import bind, declare
+from stages.datasets import body_models, expose, humanact12
+from stages.datasets.catalogue import sources_of
 from stages.shard_stages import view_stages
 
-_expose, _expose_name = xs.expose_source_stages(__name__, "ha12", "expose_humanact12", None)
-ha12_xpose_sequence = declare(
-    __name__, xs.humanact12_sequence, "ha12_xpose_sequence", version="1",
-    inputs={"expose": Input(_expose_name), "joints": Input("humanact12_clip", optional=True),
-            "model": Input("xpose_body_model", broadcast=True)},
-    params=xs.HumanAct12SequenceParams, output=xs.XPOSE_SEQUENCE, expand=True)
-_tail = xs.refinement_stages(__name__, "ha12", "ha12_xpose_sequence")
-bind(globals(), _expose + _tail)
-
-_shards = view_stages(__name__, views.DSAG_HA12)
-bind(globals(), _shards)
+ha12_xpose_sequence = xs.humanact12_sequence.instance(
+    "ha12_xpose_sequence", inputs={"expose": Input("ha12_expose_npz"), "joints": Input("humanact12_clip", optional=True),
+                                   "model": Input("xpose_body_model", broadcast=True)})
+_tail = xs.refinement_stages("ha12", "ha12_xpose_sequence")
+_shards = view_stages(views.DSAG_HA12)
 
 dag = Dag(
     "humanact12_xpose",
-    sources=[Source("humanact12", pattern="*.npy", optional=True),
-             Source("expose_humanact12", pattern="*_params.npz", clip_id=xs.detection_id, optional=True),
-             Source("body_models", pattern="*", optional=True, supplementary=True)],
-    stages=[s.humanact12_clip, xpose_body_model, *_expose, ha12_xpose_sequence, *_tail, *_shards],
+    sources=sources_of([humanact12.DATASET, expose.DATASET, body_models.DATASET],
+                       only=("humanact12", "expose_humanact12", "body_models")),
+    stages=[humanact12.humanact12_clip, xpose_body_model, expose.ha12_expose_npz, ha12_xpose_sequence, *_tail,
+            *_shards],
     description="HumanAct12-Xpose: ExPose + HumanAct12 root -> smoothed, finger-refined 52-joint data",
 )
 

@@ -8,31 +8,20 @@ export hml3d --out DIR`` writes the HumanML3D folder layout from these outputs.
 """
 
 from dags import views
-from dags.sources import text_id
-from pipeline import Dag, Source
-from stages import amass_babel as ab
+from pipeline import Dag
 from stages import humanml3d_features as feat
-from stages import humanml3d_joints as hml
-from stages import sources as s
-from stages.declare import bind
+from stages.datasets import amass, body_models, humanact12, humanml3d
+from stages.datasets.catalogue import sources_of
 from stages.shard_stages import view_stages
 
-_shards = view_stages(__name__, views.HML263)
-bind(globals(), _shards)
+DATASETS = [amass.DATASET, humanact12.DATASET, body_models.DATASET, humanml3d.DATASET]
+_shards = view_stages(views.HML263)
 
 dag = Dag(
     "humanml3d",
-    sources=[
-        Source("amass", pattern="*.npz", optional=True),
-        Source("humanact12", pattern="*.npy", optional=True),
-        Source("body_models", pattern="*", optional=True, supplementary=True),
-        Source("hml_index", pattern="index.csv", clip_id=s.release_id, optional=True),
-        Source("hml_texts", pattern="texts/*.txt", clip_id=text_id, optional=True, supplementary=True),
-        Source("hml_splits_files", pattern="{train,val,test,train_val,all}.txt", optional=True, supplementary=True),
-    ],
-    stages=[s.humanact12_clip, ab.amass_body_models, ab.amass_clips,
-            hml.hml_index_rows, hml.hml_row, hml.hml_rows_by_source, hml.hml_splits, hml.hml_pose_data,
-            hml.hml_crops, hml.hml_mirror, hml.hml_texts_of_original, hml.humanml3d_joints,
+    sources=sources_of(DATASETS, only=("amass", "humanact12", "body_models", "hml_index", "hml_texts",
+                                       "hml_splits_files")),
+    stages=[humanact12.humanact12_clip, amass.amass_body_models, amass.amass_clips, *humanml3d.DATASET.stages,
             feat.hml_features, feat.hml_stats, feat.hml_stats_t2m, *_shards],
     description="HumanML3D from AMASS + HumanAct12: crops, mirrors, 263-dim features, Mean/Std",
 )

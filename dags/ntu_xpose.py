@@ -12,10 +12,10 @@ from pathlib import Path
 from typing import Literal
 
 from dags import views
-from pipeline import Dag, Input, Source
-from stages import sources as s
+from pipeline import Dag, Input
 from stages import xpose_stages as xs
-from stages.declare import bind, declare
+from stages.datasets import body_models, expose, ntu
+from stages.datasets.catalogue import sources_of
 from stages.shard_stages import view_stages
 
 
@@ -26,29 +26,20 @@ class SmplxModelParams:
     num_betas: int = 10
 
 
-xpose_body_model = declare(__name__, s.body_model.func, "xpose_body_model", version="1",
-                              inputs={"files": Input("body_models")}, params=SmplxModelParams, output=s.BODY_MODEL,
-                              granularity="global")
+xpose_body_model = body_models.body_model_choice.instance("xpose_body_model", params=SmplxModelParams)
 
-_expose, _expose_name = xs.expose_source_stages(__name__, "ntu", "expose", "expose_h5")
-ntu_xpose_sequence = declare(
-    __name__, xs.ntu_sequence, "ntu_xpose_sequence", version="1",
-    inputs={"expose": Input(_expose_name), "kinect": Input("ntu_clip", optional=True),
-            "model": Input("xpose_body_model", broadcast=True)},
-    params=xs.SequenceParams, output=xs.XPOSE_SEQUENCE, expand=True)
-_tail = xs.refinement_stages(__name__, "ntu", "ntu_xpose_sequence")
-bind(globals(), _expose + _tail)
-
-_shards = view_stages(__name__, views.DSAG)
-bind(globals(), _shards)
+ntu_xpose_sequence = xs.ntu_sequence.instance(
+    "ntu_xpose_sequence", inputs={"expose": Input("ntu_expose"), "kinect": Input("ntu_clip", optional=True),
+                                  "model": Input("xpose_body_model", broadcast=True)})
+_tail = xs.refinement_stages("ntu", "ntu_xpose_sequence")
+_shards = view_stages(views.DSAG)
 
 dag = Dag(
     "ntu_xpose",
-    sources=[Source("ntu", pattern="*.skeleton", optional=True),
-             Source("expose", pattern="*_params.npz", clip_id=xs.detection_id, optional=True),
-             Source("expose_h5", pattern="*.h5", optional=True),
-             Source("body_models", pattern="*", optional=True, supplementary=True)],
-    stages=[s.ntu_clip, xpose_body_model, *_expose, ntu_xpose_sequence, *_tail, *_shards],
+    sources=sources_of([ntu.DATASET, expose.DATASET, body_models.DATASET], only=("ntu", "expose", "expose_h5",
+                                                                            "body_models")),
+    stages=[ntu.ntu_clip, xpose_body_model, expose.ntu_expose_npz, expose.ntu_expose_h5, expose.ntu_expose,
+            ntu_xpose_sequence, *_tail, *_shards],
     description="NTU-Xpose: ExPose + Kinect -> smoothed, finger-refined 52-joint DSAG/ACTOR data",
 )
 

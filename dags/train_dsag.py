@@ -13,25 +13,16 @@ protocol (20 seeds for a paper-preset model, 3 for tiny, unless ``seeds`` is set
 import dataclasses
 
 from dags import humanact12_xpose, ntu_xpose
-from pipeline import Dag, Input
+from pipeline import Dag
 from stages import action_train_stages as ats
-from stages.declare import declare
-from stages.evaluation.eval_stages import declare_eval, declare_recognizer
-from stages.train_stages import CHECKPOINT
+from stages.evaluation.eval_stages import action_eval, recognizer, view_ports
 
-
-def _trainer(name: str, view: str):
-    return declare(__name__, ats.train_dsag_stage, name, version="1",
-                   inputs={"shards": Input(f"{view}_shards"), "shard_set": Input(f"{view}_shard_set")},
-                   params=ats.DSAGTrainParams, output=CHECKPOINT, granularity="global")
-
-
-dsag_ntu = _trainer("dsag_ntu", "dsag")
-dsag_humanact12 = _trainer("dsag_humanact12", "dsag_ha12")
-recognizer_ntu = declare_recognizer(__name__, "recognizer_ntu", "dsag")
-recognizer_ha12 = declare_recognizer(__name__, "recognizer_ha12", "dsag_ha12")
-eval_dsag_ntu = declare_eval(__name__, "eval_dsag_ntu", "dsag_ntu", "recognizer_ntu", "dsag")
-eval_dsag_humanact12 = declare_eval(__name__, "eval_dsag_humanact12", "dsag_humanact12", "recognizer_ha12", "dsag_ha12")
+dsag_ntu = ats.train_dsag_stage.instance("dsag_ntu", inputs=view_ports("dsag"))
+dsag_humanact12 = ats.train_dsag_stage.instance("dsag_humanact12", inputs=view_ports("dsag_ha12"))
+recognizer_ntu = recognizer("recognizer_ntu", "dsag")
+recognizer_ha12 = recognizer("recognizer_ha12", "dsag_ha12")
+eval_dsag_ntu = action_eval("eval_dsag_ntu", "dsag_ntu", "recognizer_ntu", "dsag")
+eval_dsag_humanact12 = action_eval("eval_dsag_humanact12", "dsag_humanact12", "recognizer_ha12", "dsag_ha12")
 
 
 def _unique(items, key):

@@ -13,30 +13,21 @@ feature extractor on each view's real shards, and ``eval_umcvae_<dataset>`` runs
 """
 
 from dags import sources
-from pipeline import Dag, Input
+from pipeline import Dag
 from stages import action_train_stages as ats
-from stages.declare import declare
-from stages.evaluation.eval_stages import declare_eval, declare_recognizer
-from stages.train_stages import CHECKPOINT
+from stages.evaluation.eval_stages import action_eval, recognizer, view_ports
 
+umcvae_humanact12 = ats.train_umcvae_stage.instance("umcvae_humanact12", inputs=view_ports("actor_humanact12"))
+umcvae_uestc = ats.train_umcvae_stage.instance("umcvae_uestc", inputs=view_ports("actor_uestc"))
+umcvae_babel = ats.train_umcvae_stage.instance("umcvae_babel", inputs=view_ports("actor_babel"))
 
-def _trainer(name: str, view: str):
-    return declare(__name__, ats.train_umcvae_stage, name, version="1",
-                   inputs={"shards": Input(f"{view}_shards"), "shard_set": Input(f"{view}_shard_set")},
-                   params=ats.UMCVAETrainParams, output=CHECKPOINT, granularity="global")
-
-
-umcvae_humanact12 = _trainer("umcvae_humanact12", "actor_humanact12")
-umcvae_uestc = _trainer("umcvae_uestc", "actor_uestc")
-umcvae_babel = _trainer("umcvae_babel", "actor_babel")
-
-recognizer_humanact12 = declare_recognizer(__name__, "recognizer_humanact12", "actor_humanact12")
-recognizer_uestc = declare_recognizer(__name__, "recognizer_uestc", "actor_uestc")
-recognizer_babel = declare_recognizer(__name__, "recognizer_babel", "actor_babel")
-eval_umcvae_humanact12 = declare_eval(__name__, "eval_umcvae_humanact12", "umcvae_humanact12",
-                                      "recognizer_humanact12", "actor_humanact12")
-eval_umcvae_uestc = declare_eval(__name__, "eval_umcvae_uestc", "umcvae_uestc", "recognizer_uestc", "actor_uestc")
-eval_umcvae_babel = declare_eval(__name__, "eval_umcvae_babel", "umcvae_babel", "recognizer_babel", "actor_babel")
+recognizer_humanact12 = recognizer("recognizer_humanact12", "actor_humanact12")
+recognizer_uestc = recognizer("recognizer_uestc", "actor_uestc")
+recognizer_babel = recognizer("recognizer_babel", "actor_babel")
+eval_umcvae_humanact12 = action_eval("eval_umcvae_humanact12", "umcvae_humanact12", "recognizer_humanact12",
+                                     "actor_humanact12")
+eval_umcvae_uestc = action_eval("eval_umcvae_uestc", "umcvae_uestc", "recognizer_uestc", "actor_uestc")
+eval_umcvae_babel = action_eval("eval_umcvae_babel", "umcvae_babel", "recognizer_babel", "actor_babel")
 
 dag = Dag("train_umcvae", sources=list(sources.dag.sources.values()),
           stages=[*sources.dag.stages, umcvae_humanact12, umcvae_uestc, umcvae_babel,

@@ -5,8 +5,10 @@ DAG wiring in ``dags/``.
 """
 
 from .dag import Dag, Source
+from .family import Family, family
 from .schema import Array, Json, Schema
+from .source_files import SourceFile
 from .stage import Input, Notice, Stage, notice, stage
 
-__all__ = ["Array", "Dag", "Input", "Json", "Notice", "Schema", "Source", "Stage", "notice", "stage"]
+__all__ = ["Array", "Dag", "Family", "Input", "Json", "Notice", "Schema", "Source", "SourceFile", "Stage", "family", "notice", "stage"]
 __version__ = "0.1.0"

@@ -49,15 +49,24 @@ def static_key(stage: Stage, params: Any, env: dict[str, Any], env_digest: str) 
         "env": env_digest, "schema": [stage.output.name, stage.output.version],
         "granularity": stage.granularity, "expand": stage.expand,
     }
+    if stage.family is not None:  # a family instance: its family and bindings (pipeline.family)
+        from .family import canonical_bindings
+
+        ingredients["family"] = [stage.family.name, canonical_bindings(stage.bound)]
     return StaticKey(digest=digest_json(ingredients), version=stage.version, code=code, params=params_json,
                      params_digest=params_digest, env=env, env_digest=env_digest, schema=stage.output.name,
                      schema_version=stage.output.version)
 
 
 def stage_code_digest(stage: Stage) -> CodeDigest:
-    """The code digest of a stage: its function's module, or the union of its ``code_modules``,
-    each with its transitive in-repo imports."""
-    modules = stage.code_modules or (stage.module,)
+    """The code digest of a stage: its function's module, or the union of its ``code_modules`` (a
+    family instance: those of its function and bindings), each with its transitive in-repo imports."""
+    if stage.family is not None:  # a family instance: its function's module and its bindings' (pipeline.family)
+        from .family import code_modules
+
+        modules = code_modules(stage.func, stage.bound)
+    else:
+        modules = stage.code_modules or (stage.module,)
     files: dict[str, str] = {}
     for name in modules:
         files.update(code_digest(name, sys.modules[name].__file__).files)

@@ -24,7 +24,7 @@ from .digest import merkle_root
 from .errors import DagError
 from .keys import StaticKey, key_from_parts, quote, unit_key
 from .manifest import SEPARATOR, Head, Manifest
-from .sources import SourceFile
+from .source_files import SourceFile
 from .stage import GLOBAL_UNIT, Stage
 from .worker import Ref
 

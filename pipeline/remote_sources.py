@@ -34,7 +34,7 @@ from typing import Any
 
 from .dag import Source
 from .errors import SourceError
-from .sources import ScanResult, SourceFile, pattern_matcher
+from .source_files import ScanResult, SourceFile, pattern_matcher
 
 _VERSION_FIELDS = ("ETag", "etag", "e_tag", "generation", "md5Hash", "VersionId", "version_id", "mtime",
                    "LastModified", "last_modified", "updated", "modified", "created")

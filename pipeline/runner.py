@@ -10,6 +10,7 @@ the next run cleans the temp files and carries on from the committed heads.
 from __future__ import annotations
 
 import math
+import pickle
 import queue
 import time
 from concurrent.futures import Executor, Future
@@ -334,7 +335,7 @@ class Runner:
         python_path = self.ws.import_paths()
 
         def submit(units: list[UnitPlan], isolated: bool) -> None:
-            batch = Batch(module=st.module, qualname=st.func.__qualname__, params=params,
+            batch = Batch(stage=pickle.dumps(st), params=params,
                           store=self.ws.blobs.location, python_path=python_path,
                           items=[Item(u.unit, u.key, u.inputs) for u in units])
             try:

@@ -33,6 +33,7 @@ from .errors import DagError
 from .schema import Schema
 
 GRANULARITIES = ("clip", "global", "group")
+RESERVED = frozenset({"params", "clip_id", "group_id"})  # parameters the engine fills itself
 
 
 class Notice(UserWarning):
@@ -72,12 +73,19 @@ class Stage:
     group_by: Callable[..., Mapping[str, list[str]]] | None = None
     wants: frozenset[str] = field(default=frozenset())
     code_modules: tuple[str, ...] = ()  # modules whose code (with their imports) the stage runs; () = func's
+    bound: Mapping[str, Any] = field(default_factory=dict)  # a family instance's bindings (pipeline.family)
+    family: Any = None  # the pipeline.family.Family of an instance
+    family_params: type | None = None  # the params class an instance chose instead of its family's
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        return self.func(*args, **kwargs)
+        return self.func(*args, **self.bound, **kwargs)
 
     def __reduce__(self) -> tuple[Any, ...]:
-        # Pickled by reference: workers import the stage's module and look it up.
+        # Pickled by reference: workers import the stage's module and look it up, or rebuild a
+        # family instance from its family (load_instance, below).
+        if self.family is not None:
+            return (load_instance, (self.func.__module__, self.func.__qualname__, self.name, dict(self.inputs),
+                                    self.family_params, dict(self.bound)))
         return (load_stage, (self.func.__module__, self.func.__qualname__))
 
     @property
@@ -86,7 +94,8 @@ class Stage:
 
     @property
     def ref(self) -> str:
-        return f"{self.func.__module__}:{self.func.__qualname__}"
+        own = f"{self.func.__module__}:{self.func.__qualname__}"
+        return own if self.family is None else f"{own}[{self.name}]"
 
     def default_params(self) -> Any:
         return self.params() if self.params is not None else None
@@ -137,9 +146,9 @@ def stage(*, name: str, version: str, inputs: Mapping[str, Input | str], output:
         if granularity == "clip" and all(i.broadcast for i in ports.values()):
             raise DagError(f"{where}: a clip stage needs one non-broadcast input")
         signature = inspect.signature(func)
-        reserved = {"params", "clip_id", "group_id"}
-        wants = frozenset(signature.parameters) & reserved
-        missing = [p for p in ports if p not in signature.parameters]
+        wants = frozenset(signature.parameters) & RESERVED
+        takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature.parameters.values())
+        missing = [] if takes_any else [p for p in ports if p not in signature.parameters]
         if missing:
             raise DagError(f"{where}: function has no parameter for port(s) {', '.join(missing)}")
         if params is not None and "params" not in wants:
@@ -159,3 +168,14 @@ def load_stage(module: str, qualname: str) -> Stage:
     if not isinstance(obj, Stage):
         raise DagError(f"{module}:{qualname} is not a declared stage")
     return obj
+
+
+def load_instance(module: str, qualname: str, name: str, inputs: Mapping[str, Input], params: type | None,
+                  bound: Mapping[str, Any]) -> Stage:
+    """Rebuild a family instance from its family (pipeline.family; how workers find it)."""
+    obj: Any = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    if not callable(getattr(obj, "instance", None)):
+        raise DagError(f"{module}:{qualname} is not a declared stage family")
+    return obj.instance(name, inputs=inputs, params=params, **bound)

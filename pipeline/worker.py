@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import pickle
 import sys
 import threading
 import time
@@ -20,8 +21,8 @@ from . import faults
 from .cas import BlobStore
 from .codec import decode, encode
 from .errors import MotionpipeError
-from .sources import SourceFile
-from .stage import GLOBAL_UNIT, Notice, Stage, load_stage
+from .source_files import SourceFile
+from .stage import GLOBAL_UNIT, Notice, Stage
 
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS",
                     "VECLIB_MAXIMUM_THREADS", "BLIS_NUM_THREADS")
@@ -39,8 +40,7 @@ class Item:
 
 @dataclass
 class Batch:
-    module: str
-    qualname: str
+    stage: bytes  # the pickled Stage (a reference: see Stage.__reduce__), loaded once the import paths are set
     params: Any  # the bound params dataclass instance (pickled by reference to its class)
     store: str  # blob store path or fsspec URL (storage.open_blob_store)
     python_path: list[str]
@@ -202,7 +202,7 @@ def run_item(stage: Stage, params: Any, store: BlobStore, item: Item) -> ItemRes
             kwargs["group_id"] = item.unit
         produced = []
         with _collecting_notices() as notices:
-            for clip, out in _outputs(stage, item.unit, stage.func(**kwargs)):
+            for clip, out in _outputs(stage, item.unit, stage(**kwargs)):
                 stage.output.validate(out)
                 data, codec = encode(out)
                 del out  # a generator's child can go before the next one is made
@@ -242,7 +242,7 @@ def open_store(location: str) -> BlobStore:
 def run_batch(batch: Batch) -> list[ItemResult]:
     """Execute every item of a batch; exceptions become failed results, never escape."""
     add_import_paths(batch.python_path)
-    stage = load_stage(batch.module, batch.qualname)
+    stage = pickle.loads(batch.stage)
     limit_threads()
     store = open_store(batch.store)
     return [run_item(stage, batch.params, store, item) for item in batch.items]

@@ -23,7 +23,8 @@ from .keys import StaticKey, static_key
 from .manifest import Manifest
 from .params import bind_params
 from .planner import PENDING, Availability, Planner, StagePlan, derived_roots, empty_reason, paused_gc
-from .sources import ScanResult, scan_source
+from .scan import scan_source
+from .source_files import ScanResult
 
 
 CODE_DIGEST_CACHE = "code-digests.json"

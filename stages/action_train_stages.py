@@ -12,8 +12,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline import notice
-from stages.train_stages import train_on_view
+from pipeline import family, notice
+from stages.train_stages import CHECKPOINT, train_on_view
 
 
 def _untrained(shard_set: dict, kind: str) -> dict | None:
@@ -38,6 +38,7 @@ class UMCVAETrainParams:
     lambda_kl: float = 1e-5  # 1e-5 HumanAct12, 1e-6 UESTC / BABEL (models_dsag_umcvae.md §3.3)
 
 
+@family(version="1", params=UMCVAETrainParams, output=CHECKPOINT, granularity="global")
 def train_umcvae_stage(shards: Any, shard_set: dict, params: UMCVAETrainParams) -> dict:
     """UM-CVAE on an ``actor_*`` view (the FiLM bank is kept with the weights)."""
     from stages.training.umcvae import train_umcvae
@@ -58,6 +59,7 @@ class DSAGTrainParams:
     kl: Literal["constant", "cyclic"] = "constant"  # constant as released; cyclic as the paper says
 
 
+@family(version="1", params=DSAGTrainParams, output=CHECKPOINT, granularity="global")
 def train_dsag_stage(shards: Any, shard_set: dict, params: DSAGTrainParams) -> dict:
     """DSAG on a ``dsag*`` view."""
     from stages.training.dsag import train_dsag

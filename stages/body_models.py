@@ -53,6 +53,8 @@ Notes on ``smplx`` 0.1.28 behaviour that matter downstream:
 
 from __future__ import annotations
 
+import functools
+
 import contextlib
 import io
 import logging
@@ -893,3 +895,19 @@ def default_rest_joints(skeleton: str = "smpl24", stature: float = DEFAULT_STATU
     for j, p in enumerate(_default_parents(skeleton)):  # parents precede children in all three trees
         pos[j] = offsets[j] if p < 0 else pos[p] + offsets[j]
     return pos
+
+
+@functools.lru_cache(maxsize=8)
+def cached_model(model_type: str, path: str, gender: str, digest: str, num_betas: int):
+    """A loaded body model, kept per (type, file, gender, digest, betas) for the clips of a batch."""
+    return load_body_model(BodyModelConfig(model_type, path, gender, num_betas))
+
+
+def model_for(models: dict, model_type: str, gender: str, num_betas: int = 10):
+    """The loaded model of ``model_type`` for ``gender`` (falling back to neutral), or None."""
+    by_gender = models.get(model_type, {})
+    info = by_gender.get(gender) or by_gender.get("neutral")
+    if info is None:
+        return None, None
+    return cached_model(model_type, info["path"], gender if gender in by_gender else "neutral",
+                         info["digest"], num_betas), info

@@ -30,107 +30,62 @@ def load_npy(path: Path) -> Any:
     return arr
 
 
-def _needs_index(path: Path, index: int | None, count: int) -> int:
-    if index is None:
-        raise InputError(f"{path}: holds {count} clips; pass --index N (0..{count - 1})")
-    if not 0 <= index < count:
-        raise InputError(f"{path}: --index {index} is out of range (0..{count - 1})")
-    return index
+class LazyChoices:
+    """An argparse ``choices`` whose names come from the dataset catalogue the first time they are
+    needed (parsing or ``--help`` of that command), so that building the parser imports no
+    dataset module; ``also`` are accepted names not listed (deprecated aliases)."""
+
+    def __init__(self, names: Callable[[], list[str]], also: Callable[[], list[str]] = list):
+        self._names, self._also, self._cache = names, also, None
+
+    def _list(self) -> list[str]:
+        if self._cache is None:
+            self._cache = list(self._names())
+        return self._cache
+
+    def __iter__(self):
+        return iter(self._list())
+
+    def __len__(self) -> int:
+        return len(self._list())
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._list() or name in self._also()
 
 
-def _read_ntu(path: Path, index: int | None) -> Any:
-    from stages.readers.ntu import read_ntu
+def readers() -> dict[str, Any]:
+    """Every dataset's ``--source`` readers by name (stages/datasets, ``Reader``)."""
+    from stages.datasets.catalogue import readers as catalogue_readers
 
-    return read_ntu(path)
-
-
-def _read_humanact12(path: Path, index: int | None) -> Any:
-    from stages.readers.humanact12 import read_raw_file
-
-    return read_raw_file(path)
-
-
-def _read_humanact12_pkl(path: Path, index: int | None) -> Any:
-    from stages.readers.humanact12 import HumanAct12Poses
-
-    poses = HumanAct12Poses(path)
-    return poses.read(_needs_index(path, index, len(poses)))
-
-
-def _read_uestc(path: Path, index: int | None) -> Any:
-    from stages.readers.uestc import UESTCReader
-
-    reader = UESTCReader(path.parent if path.is_file() else path)
-    return reader.read(_needs_index(path, index, len(reader)))
-
-
-def _read_h36m_expmap(path: Path, index: int | None, fk: str = "correct") -> Any:
-    from stages.readers.h36m import read_h36m_expmap
-
-    return read_h36m_expmap(path, fk=fk)
-
-
-def _read_h36m_d3(path: Path, index: int | None) -> Any:
-    from stages.readers.h36m_positions import read_d3_positions
-
-    return read_d3_positions(path)
-
-
-def _read_videopose3d(path: Path, index: int | None) -> Any:
-    from stages.readers.h36m_positions import VideoPose3DPositions
-
-    clips = VideoPose3DPositions(path)
-    return clips.read(_needs_index(path, index, len(clips)))
-
-
-def _read_amass(path: Path, index: int | None) -> Any:
-    from stages.readers.amass import read_amass_npz
-
-    return read_amass_npz(path)
-
-
-# source name -> read(path, index) -> ClipRecord
-READERS: dict[str, Callable[..., Any]] = {
-    "ntu": _read_ntu, "humanact12": _read_humanact12, "humanact12-pkl": _read_humanact12_pkl, "uestc": _read_uestc,
-    "h36m-expmap": _read_h36m_expmap, "h36m-d3": _read_h36m_d3, "videopose3d": _read_videopose3d,
-    "amass": _read_amass,
-}
+    return catalogue_readers()
 
 
 def guess_source(path: Path) -> str:
     """The source of a raw file from its name (``--source`` overrides)."""
-    if path.suffix == ".skeleton":
-        return "ntu"
-    if path.suffix == ".pkl" and "humanact12" in path.name.lower():
-        return "humanact12-pkl"
-    if path.is_dir() or path.name == "vibe_cache_refined.pkl":
-        return "uestc"
-    if path.suffix == ".npy":
-        return "humanact12"
-    if path.suffix == ".txt" and path.parent.name.startswith("S"):
-        return "h36m-expmap"
-    if path.suffix == ".cdf" or path.name.endswith(".cdf.mat"):
-        return "h36m-d3"
-    if path.name == "data_3d_h36m.npz":
-        return "videopose3d"
-    if path.suffix == ".npz":
-        return "amass"
-    raise InputError(f"{path}: cannot tell the source from the name; pass --source {{{','.join(READERS)}}}")
+    from stages.datasets.catalogue import guess_reader
+
+    name = guess_reader(path)
+    if name is None:
+        raise InputError(f"{path}: cannot tell the source from the name; pass --source {{{','.join(readers())}}}")
+    return name
 
 
 def read_clip(path: Path, source: str | None, index: int | None, fk: str | None = None) -> Any:
+    from stages.datasets import IndexChoiceError
     from stages.readers.errors import ReaderError
     from stages.readers.uestc import DroppedClipError
 
     if not path.exists():
         raise InputError(f"{path}: no such file or folder")
     source = source or guess_source(path)
+    reader = readers()[source]
     try:
         extra = {"fk": fk} if fk is not None else {}
-        if extra and source != "h36m-expmap":
-            raise InputError(f"--fk applies to --source h36m-expmap only, not {source}")
-        record = READERS[source](path, index, **extra)
-    except (ReaderError, DroppedClipError) as exc:
+        if extra and "fk" not in reader.options:
+            takes = [name for name, r in readers().items() if "fk" in r.options]
+            raise InputError(f"--fk applies to --source {', '.join(takes)} only, not {source}")
+        record = reader.read(path, index, **extra)
+    except (ReaderError, DroppedClipError, IndexChoiceError) as exc:
         raise InputError(str(exc)) from None
     return record.validate()
 
@@ -219,10 +174,43 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_synth(args: argparse.Namespace) -> int:
-    from stages.synth.datasets import SOURCES, synthesize
+def _synth_choices() -> list[str]:
+    from stages.datasets.catalogue import synth_names
 
-    sources = args.sources or list(SOURCES)
+    return synth_names(extra=True)
+
+
+def _synth_aliases() -> list[str]:
+    from stages.datasets.catalogue import DEPRECATED_SYNTH_NAMES
+
+    return list(DEPRECATED_SYNTH_NAMES)
+
+
+def _synth_sources(names: list[str] | None, release: bool = False) -> list[str]:
+    """The ``--sources`` asked for (default: every writer not written on request only), with a
+    deprecated name of a ``--clips`` set replaced by its new one and a warning saying so."""
+    import sys
+
+    from stages.datasets.catalogue import DEPRECATED_SYNTH_NAMES, synth_names
+
+    if not names:
+        return synth_names()
+    if release:  # the old names never were release writers
+        return list(names)
+    out = []
+    for name in names:
+        new = DEPRECATED_SYNTH_NAMES.get(name)
+        if new is not None:
+            print(f"warning: synth --sources {name} is now {new}; the old name goes in the next release",
+                  file=sys.stderr)
+        out.append(new or name)
+    return out
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    from stages.datasets.catalogue import synthesize
+
+    sources = _synth_sources(args.sources, release=args.scale is not None)
     if args.scale is not None:
         return _synth_release(args, sources)
     if args.ntu60:
@@ -236,19 +224,18 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
-# Sources `synth --scale` writes at release shape, in writing order; amass, babel and humanml3d
-# are one writer (BABEL and the HumanML3D index annotate the AMASS files it writes).
-RELEASE_SHAPED = ("ntu", "humanact12", "uestc", "h36m", "amass", "babel", "humanml3d", "expose")
-_AMASS_FAMILY = ("amass", "babel", "humanml3d")
-
-
 def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
     """``synth --scale F``: release-shaped synthetic sources at fraction F of each release."""
     import time
 
-    other = [s for s in sources if s not in RELEASE_SHAPED]
+    from stages.datasets import resolve
+    from stages.datasets.catalogue import synth_order
+
+    order = [ds for ds in synth_order() if ds.synth.release or ds.synth.release_by]
+    shaped = [ds.name for ds in order]
+    other = [s for s in sources if s not in shaped]
     if other or not args.sources:
-        raise InputError(f"synth --scale: release-shaped data exists for {', '.join(RELEASE_SHAPED)} so far "
+        raise InputError(f"synth --scale: release-shaped data exists for {', '.join(shaped)} so far "
                          f"(asked for {', '.join(other or sources)}); pass --sources with those, or --clips N "
                          f"without --scale")
     if args.quirks:
@@ -256,37 +243,21 @@ def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
                          "--quirks is for the --clips sets")
     if args.ntu60 and "expose" in sources:
         raise InputError("synth --scale --ntu60: the expose writer follows NTU-120's names; leave out one of them")
-    from stages.synth.amass_release import synth_amass_release
-    from stages.synth.h36m_writer import synth_h36m_release
-    from stages.synth.humanact12_release import synth_humanact12_release
-    from stages.synth.ntu_release import synth_ntu_release
-    from stages.synth.uestc_release import synth_uestc_release
-    from stages.synth.xpose_release import synth_expose_release
-
+    # One writer per release: BABEL and the HumanML3D index come with AMASS's (``release_by``).
+    writers = [ds for ds in order if ds.synth.release and (
+        ds.name in sources or any(o.synth.release_by == ds.name and o.name in sources for o in order))]
     out = Path(args.out)
-
-    def amass_family(root: Path, scale: float, seed: int) -> dict:
-        # HumanML3D's index also lists the HumanAct12 clips written just before, when there are any.
-        names = sorted(p.name for p in (root / "humanact12").glob("*.npy")) if "humanact12" in sources else []
-        return synth_amass_release(root, scale, seed, humanact12_names=names)
-
-    def ntu(root: Path, scale: float, seed: int) -> dict:
-        return synth_ntu_release(root, scale, seed, release="ntu60" if args.ntu60 else "ntu120")
-
-    writers = {"ntu": ntu, "humanact12": synth_humanact12_release, "uestc": synth_uestc_release,
-               "h36m": synth_h36m_release, "amass": amass_family, "expose": synth_expose_release}
-    wanted = [s for s in RELEASE_SHAPED if s in sources]
-    if any(s in _AMASS_FAMILY for s in wanted):
-        wanted = [s for s in wanted if s not in _AMASS_FAMILY] + ["amass"]
-    for source in wanted:
+    options = {"ntu60": args.ntu60, "sources": sources}
+    for ds in writers:
         start = time.perf_counter()
         try:
-            info = writers[source](out, args.scale, args.seed)
+            info = resolve(ds.synth.release)(out, args.scale, args.seed, options=options)
         except ValueError as exc:
             raise InputError(str(exc)) from None
         rate = info["bytes"] / max(time.perf_counter() - start, 1e-9) / 1e6
-        label = {"amass": "amass + babel + humanml3d", "expose": "expose (of the ntu names at this scale)"}.get(
-            source, source)
+        joined = [o.name for o in order if o.synth.release_by == ds.name]
+        label = ds.name + (f" + {' + '.join(joined)}" if joined else "") + (
+            " (of the ntu names at this scale)" if ds.name == "expose" else "")
         print(f"{label}: " + ", ".join(f"{k}={v}" for k, v in info.items()) + f" ({rate:.1f} MB/s)")
     return 0
 
@@ -297,9 +268,9 @@ def register(sub: Any) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--clips", type=int, default=12, help="clips per source (default 12)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--sources", nargs="+", metavar="SOURCE",
-                   help="default: all (humanact12 uestc ntu amass babel humanml3d h36m); also xpose "
-                        "(ExPose outputs, Kinect files, videos; under OUT/xpose)")
+    p.add_argument("--sources", nargs="+", metavar="SOURCE", choices=LazyChoices(_synth_choices, _synth_aliases),
+                   help="of %(choices)s; default: all but expose (ExPose outputs, Kinect files, videos; under "
+                        "OUT/xpose), which is written when named")
     p.add_argument("--quirks", action="store_true",
                    help="include the real files' quirks (CRLF, empty frames, spurious bodies, NaN/zero rows, "
                         "truncated files)")
@@ -312,7 +283,7 @@ def register(sub: Any) -> None:
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("convert", help="convert one raw dataset file to a canonical clip .npz")
-    p.add_argument("--source", required=True, choices=sorted(READERS))
+    p.add_argument("--source", required=True, choices=LazyChoices(lambda: sorted(readers())))
     p.add_argument("path", help="the raw file (or, for uestc, the dataset folder)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.npz")
     p.add_argument("--index", type=int, help="entry of a multi-clip file (humanact12-pkl, uestc, videopose3d)")
@@ -322,7 +293,7 @@ def register(sub: Any) -> None:
 
     p = sub.add_parser("inspect", help="summarise a raw file or a converted .npz")
     p.add_argument("path")
-    p.add_argument("--source", choices=sorted(READERS), help="read PATH with this reader")
+    p.add_argument("--source", choices=LazyChoices(lambda: sorted(readers())), help="read PATH with this reader")
     p.add_argument("--index", type=int)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_inspect)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline import Input, stage
-from pipeline.sources import SourceFile
+from pipeline.source_files import SourceFile
 from schemas.demo import JOINTS, PACK, STATS
 
 

@@ -1,14 +1,11 @@
-"""Joint-set mapping stages: a clip record on one skeleton -> the same clip on another, through a
-mapping the sources define (``schemas.skeletons.get_mapping``)."""
+"""Joint-set mapping: a clip record on one skeleton -> the same clip on another, through a mapping
+the sources define (``schemas.skeletons.get_mapping``)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from pipeline import Input, stage
-from schemas.clip import CLIP_SCHEMA, ClipRecord
+from schemas.clip import ClipRecord
 from schemas.skeletons import get_mapping, get_skeleton
 
 
@@ -36,27 +33,3 @@ def map_clip(record: ClipRecord, target: str) -> ClipRecord:
         if keep and record.rotations is not None else None,
         rotation_skeleton=record.rotation_skeleton,
         root=record.root, channels={k: np.ascontiguousarray(v[:, :, idx]) if v.ndim == 4 else v for k, v in record.channels.items()})
-
-
-@dataclass(frozen=True)
-class MapParams:
-    target: str = "t2m22"
-
-
-@stage(name="humanact12_mapped", version="1", inputs={"clip": Input("humanact12_clip")}, params=MapParams,
-       output=CLIP_SCHEMA)
-def humanact12_mapped(clip: dict, params: MapParams) -> dict:
-    """HumanAct12 (SMPL-24) clips on another skeleton (default the HumanML3D t2m-22)."""
-    return map_clip(ClipRecord.from_record(clip), params.target).validate().to_record()
-
-
-@stage(name="h36m17", version="1", inputs={"clip": Input("h36m_expmap_clip")}, output=CLIP_SCHEMA)
-def h36m17(clip: dict) -> dict:
-    """Human3.6M exp-map clips on the common 17-joint subset (VideoPose3D order)."""
-    return map_clip(ClipRecord.from_record(clip), "h36m17").validate().to_record()
-
-
-@stage(name="h36m_ltd22", version="1", inputs={"clip": Input("h36m_expmap_clip")}, output=CLIP_SCHEMA)
-def h36m_ltd22(clip: dict) -> dict:
-    """Human3.6M exp-map clips on LTD's 22 joints (the 3D motion-prediction protocol)."""
-    return map_clip(ClipRecord.from_record(clip), "h36m_ltd22").validate().to_record()

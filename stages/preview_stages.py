@@ -21,10 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from pipeline import Input
+from pipeline import Input, family
 from schemas.clip import CLIP_SCHEMA
 from schemas.preview import PREVIEW
-from stages.declare import declare
 
 NO_CLASS = "class-none"
 
@@ -58,6 +57,7 @@ def _label(labels: list[dict[str, Any]], space: str) -> dict[str, Any] | None:
     return next((lab for lab in labels if not space or lab.get("space") == space), None)
 
 
+@family(version="1", params=ClassParams, output=CLIP_SCHEMA, expand=True)
 def by_class(clip: dict, clip_id: str, params: ClassParams) -> dict:
     """The clip under ``<class key>/<clip id>``."""
     return {f"{class_key(_label(clip['meta'].get('labels') or [], params.label_space))}/{clip_id}": clip}
@@ -107,6 +107,7 @@ def render_preview(record: dict, params: PreviewParams, label_space: str = "") -
                      "sha256": frames_digest(frames)}}
 
 
+@family(version="1", params=PreviewParams, output=PREVIEW, granularity="group", group_by=class_groups)
 def preview_class(clips, group_id: str, params: PreviewParams) -> dict:
     """Render the first clip (sorted id) of the class ``group_id``."""
     first = min(clips)
@@ -118,11 +119,8 @@ def preview_class(clips, group_id: str, params: PreviewParams) -> dict:
     return out
 
 
-def preview_stages(module: str, name: str, clips: str, version: str = "1") -> list:
-    """``<name>_classes`` and ``<name>`` over the canonical clips of stage ``clips``, declared
-    for DAG module ``module`` (which must ``bind`` them)."""
-    keyed = declare(module, by_class, f"{name}_classes", version=version, inputs={"clip": Input(clips)},
-                    params=ClassParams, output=CLIP_SCHEMA, expand=True)
-    preview = declare(module, preview_class, name, version=version, inputs={"clips": Input(keyed.name)},
-                      params=PreviewParams, output=PREVIEW, granularity="group", group_by=class_groups)
-    return [keyed, preview]
+def preview_stages(name: str, clips: str) -> list:
+    """``<name>_classes`` (an instance of :func:`by_class`) and ``<name>`` (of :func:`preview_class`)
+    over the canonical clips of stage ``clips``."""
+    keyed = by_class.instance(f"{name}_classes", inputs={"clip": Input(clips)})
+    return [keyed, preview_class.instance(name, inputs={"clips": Input(keyed.name)})]

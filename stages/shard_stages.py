@@ -22,9 +22,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline import Array, Input, Json, Schema
+from pipeline import Array, Input, Json, Schema, family
 from stages.shards.views import View
-from stages.declare import declare
 
 SHARD = Schema(name="shard", version="1", fields={"data": Array("uint8", (None,)), "index": Json()})
 
@@ -72,69 +71,71 @@ def _shard_set_schema(view: View) -> Schema:
     return Schema(name=f"{view.name}_shard_set", version=view.version, fields=fields)
 
 
-def view_stages(module: str, view: View) -> list:
-    """The three stages of ``view`` (see the module docstring), declared under ``module``."""
-
-    def samples(**ports: Any) -> dict:
-        clip_id = ports.pop("clip_id")
-        built = view.build(**ports)
-        if built is None:
-            return {}
-        split, tensors, meta = built
-        if "/" in split or not split:
-            raise ValueError(f"{clip_id}: split name {split!r} must be a non-empty name without '/'")
-        # the clip's own id: a view over another view's samples (units ``<split>/<clip>``) keeps one split level
-        return {f"{split}/{meta.get('clip_id', clip_id)}": {**{k: np.asarray(v, order="C") for k, v in tensors.items()},
-                                                           "meta": meta}}
-
-    def shards(samples: Any, params: ShardParams, group_id: str) -> dict:
-        from stages.shards.format import encode_sample, write_shard
-
-        encoded = []
-        for child in sorted(samples):
-            rec = samples[child]
-            encoded.append(encode_sample(rec["meta"]["clip_id"], {k: rec[k] for k in view.tensors}, rec["meta"]))
-        data, index = write_shard(encoded, group_id.rsplit("/", 1)[1] + (".tar.zst" if params.compression == "zstd"
-                                                                           else ".tar"), params.compression)
-        return {"data": np.frombuffer(data, np.uint8).copy(), "index": index}
-
-    def shard_set(**ports: Any) -> dict:
-        shard_outputs = ports.pop("shards")
-        splits: dict[str, list[dict[str, Any]]] = {}
-        for group in sorted(shard_outputs):
-            rec = shard_outputs[group]
-            split, name = group.split("/", 1)
-            data = rec["data"].tobytes()
-            splits.setdefault(split, []).append({"name": name, "sha256": hashlib.sha256(data).hexdigest(),
-                                                 "bytes": len(data), "samples": len(rec["index"]["samples"]),
-                                                 "compression": rec["index"]["compression"]})
-        out: dict[str, Any] = {"manifest": {"dataset": view.descriptor(), "splits": splits,
-                                            "samples": {s: sum(x["samples"] for x in v) for s, v in splits.items()}}}
-        for name, (stage_name, field_name) in view.stats.items():
-            stats = ports[f"stats_{name}"]
-            value = stats["*"] if "*" in stats else None
-            if value is None:
-                raise ValueError(f"{view.name}: statistics {name!r} from stage {stage_name!r} are not built")
-            out[name] = np.asarray(value[field_name], np.float32).reshape(-1)
-        return out
-
-    ports = list(view.inputs)
-    samples.__signature__ = _signature(ports + ["clip_id"])  # the engine reads the ports by name
-    sample_inputs = {p: Input(s, optional=p in view.optional) for p, s in view.inputs.items()}
-    st_samples = declare(module, samples, f"{view.name}_samples", version=view.version, inputs=sample_inputs,
-                         output=_sample_schema(view), expand=True)
-    st_shards = declare(module, shards, f"{view.name}_shards", version="1",
-                        inputs={"samples": Input(st_samples.name)}, params=ShardParams, output=SHARD,
-                        granularity="group", group_by=shard_groups)
-    set_inputs = {"shards": Input(st_shards.name)}
-    set_inputs.update({f"stats_{name}": Input(stage_name) for name, (stage_name, _) in view.stats.items()})
-    shard_set.__signature__ = _signature(list(set_inputs))
-    st_set = declare(module, shard_set, f"{view.name}_shard_set", version="1", inputs=set_inputs,
-                     output=_shard_set_schema(view), granularity="global")
-    return [st_samples, st_shards, st_set]
+def _sample_inputs(view: View) -> dict[str, Input]:
+    return {p: Input(s, optional=p in view.optional) for p, s in view.inputs.items()}
 
 
-def _signature(names: list[str]):
-    import inspect
+def _shard_set_inputs(view: View) -> dict[str, Input]:
+    ports = {"shards": Input(f"{view.name}_shards")}
+    ports.update({f"stats_{name}": Input(stage_name) for name, (stage_name, _) in view.stats.items()})
+    return ports
 
-    return inspect.Signature([inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY) for n in names])
+
+@family(version=lambda view: view.version, inputs=_sample_inputs, output=_sample_schema, expand=True)
+def view_samples(clip_id: str, *, view: View, **ports: Any) -> dict:
+    """The view's sample of one clip under ``<split>/<clip id>``, or nothing (the view leaves it out)."""
+    built = view.build(**ports)
+    if built is None:
+        return {}
+    split, tensors, meta = built
+    if "/" in split or not split:
+        raise ValueError(f"{clip_id}: split name {split!r} must be a non-empty name without '/'")
+    # the clip's own id: a view over another view's samples (units ``<split>/<clip>``) keeps one split level
+    return {f"{split}/{meta.get('clip_id', clip_id)}": {**{k: np.asarray(v, order="C") for k, v in tensors.items()},
+                                                       "meta": meta}}
+
+
+@family(version="1", inputs=lambda view: {"samples": Input(f"{view.name}_samples")}, params=ShardParams,
+        output=SHARD, granularity="group", group_by=shard_groups)
+def view_shards(samples: Any, params: ShardParams, group_id: str, *, view: View) -> dict:
+    """One tar of consecutive samples of one split: its bytes and offset index."""
+    from stages.shards.format import encode_sample, write_shard
+
+    encoded = []
+    for child in sorted(samples):
+        rec = samples[child]
+        encoded.append(encode_sample(rec["meta"]["clip_id"], {k: rec[k] for k in view.tensors}, rec["meta"]))
+    data, index = write_shard(encoded, group_id.rsplit("/", 1)[1] + (".tar.zst" if params.compression == "zstd"
+                                                                       else ".tar"), params.compression)
+    return {"data": np.frombuffer(data, np.uint8).copy(), "index": index}
+
+
+@family(version="1", inputs=_shard_set_inputs, output=_shard_set_schema, granularity="global")
+def view_shard_set(*, view: View, **ports: Any) -> dict:
+    """The shard list with sha256 and counts, the view's descriptor and its statistics."""
+    shard_outputs = ports.pop("shards")
+    splits: dict[str, list[dict[str, Any]]] = {}
+    for group in sorted(shard_outputs):
+        rec = shard_outputs[group]
+        split, name = group.split("/", 1)
+        data = rec["data"].tobytes()
+        splits.setdefault(split, []).append({"name": name, "sha256": hashlib.sha256(data).hexdigest(),
+                                             "bytes": len(data), "samples": len(rec["index"]["samples"]),
+                                             "compression": rec["index"]["compression"]})
+    out: dict[str, Any] = {"manifest": {"dataset": view.descriptor(), "splits": splits,
+                                        "samples": {s: sum(x["samples"] for x in v) for s, v in splits.items()}}}
+    for name, (stage_name, field_name) in view.stats.items():
+        stats = ports[f"stats_{name}"]
+        value = stats["*"] if "*" in stats else None
+        if value is None:
+            raise ValueError(f"{view.name}: statistics {name!r} from stage {stage_name!r} are not built")
+        out[name] = np.asarray(value[field_name], np.float32).reshape(-1)
+    return out
+
+
+def view_stages(view: View) -> list:
+    """The three stages of ``view`` (see the module docstring): instances of :func:`view_samples`,
+    :func:`view_shards` and :func:`view_shard_set` named after it."""
+    return [view_samples.instance(f"{view.name}_samples", view=view),
+            view_shards.instance(f"{view.name}_shards", view=view),
+            view_shard_set.instance(f"{view.name}_shard_set", view=view)]

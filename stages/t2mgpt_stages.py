@@ -14,7 +14,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline import Array, Json, Schema
+from pipeline import Array, Input, Json, Schema, stage
 from stages.train_stages import CHECKPOINT, record_to_state, train_on_view
 
 __all__ = ["CHECKPOINT", "TOKENS", "record_to_state"]
@@ -30,6 +30,8 @@ class VQTrainParams:
     seed: int = 123
 
 
+@stage(name="t2mgpt_vq", version="1", inputs={"shards": Input("hml263_shards"), "shard_set": Input("hml263_shard_set")},
+       params=VQTrainParams, output=CHECKPOINT, granularity="global")
 def train_vq_stage(shards: Any, shard_set: dict, params: VQTrainParams) -> dict:
     """Train the VQ-VAE on the hml263 shards (64-frame windows, feat_bias statistics)."""
     from stages.training.t2mgpt import train_vq
@@ -46,6 +48,10 @@ def vq_model(record: dict):
     return model.eval()
 
 
+@stage(name="t2mgpt_tokens", version="1",
+       inputs={"sample": Input("hml263_samples"), "vq": Input("t2mgpt_vq", broadcast=True),
+               "stats": Input("hml263_shard_set", broadcast=True)},
+       output=TOKENS)
 def tokens_stage(sample: dict, vq: dict, stats: dict) -> dict:
     """One hml263 sample's VQ codes (normalised with the feat_bias statistics it was trained on)."""
     import torch
@@ -82,6 +88,9 @@ class GPTTrainParams:
     text_encoder: Literal["hashing", "clip", "minilm"] = "hashing"
 
 
+@stage(name="t2mgpt_gpt", version="1",
+       inputs={"shards": Input("t2m_codes_shards"), "shard_set": Input("t2m_codes_shard_set")},
+       params=GPTTrainParams, output=CHECKPOINT, granularity="global")
 def train_gpt_stage(shards: Any, shard_set: dict, params: GPTTrainParams) -> dict:
     """Train the GPT on the code shards and their captions."""
     from stages.training.t2mgpt import train_gpt

@@ -2,9 +2,10 @@
 
 ExPose detections -> one sample per video (grouped) -> selection, person pairing, Kinect
 trajectory, crop/pad (``*_xpose_sequence``) -> temporal smoothing -> finger axes (a global reduce)
--> finger refinement -> DSAG and ACTOR layouts, plus a run report. :func:`refinement_stages`
-builds the shared tail under a prefix, so that the NTU and HumanAct12 DAGs keep separate outputs
-in one workspace. docs/xpose.md explains every step and mode.
+-> finger refinement -> DSAG and ACTOR layouts, plus a run report. The ExPose samples come from
+``stages/datasets/expose.py``. :func:`refinement_stages` builds the shared tail under a prefix, so
+that the NTU and HumanAct12 DAGs keep separate outputs in one workspace. docs/xpose.md explains
+every step and mode.
 """
 
 from __future__ import annotations
@@ -14,66 +15,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline import Input, notice
-from pipeline.sources import SourceFile
-from schemas.xpose import EXPOSE_SAMPLE, FINGER_AXES, XPOSE_ACTOR, XPOSE_DSAG, XPOSE_JSON, XPOSE_SEQUENCE
-from stages.declare import declare
+from pipeline import Input, family, notice
+from schemas.xpose import FINGER_AXES, XPOSE_ACTOR, XPOSE_DSAG, XPOSE_JSON, XPOSE_SEQUENCE
 from stages.xpose.selection import FRONT_VIEWS
 
 HAND = slice(22, 52)
-
-
-# -- ExPose outputs -> samples -------------------------------------------------------------------
-
-def detection_id(rel: str) -> str:
-    """``<sample>/<stem>_<k>/<stem>_<k>_params.npz`` -> ``<sample>/<stem>_<k>`` (one unit per file)."""
-    return rel[: -len("_params.npz")] if rel.endswith("_params.npz") else rel
-
-
-def by_sample(clip_ids: list[str], params: Any) -> dict[str, list[str]]:
-    """Detections grouped by their sample folder (the first path component)."""
-    groups: dict[str, list[str]] = {}
-    for clip in clip_ids:
-        groups.setdefault(clip.split("/", 1)[0], []).append(clip)
-    return groups
-
-
-def _expose_samples(files, group_id: str) -> dict:
-    from stages.readers.expose import group_detections, read_detection
-
-    detections = [read_detection(files[c].path, rel=files[c].rel) for c in sorted(files)]
-    sample = group_detections(detections)
-    if sample.sample != group_id:
-        raise ValueError(f"expose/{group_id}: detections name sample {sample.sample!r}, not the folder's {group_id!r}")
-    for line in sample.notes:
-        notice(line)
-    return sample.to_record()
-
-
-def _expose_h5_samples(h5: SourceFile) -> dict:
-    from stages.readers.expose import read_expose_h5
-
-    return {name: s.to_record() for name, s in sorted(read_expose_h5(h5.path, rel=h5.rel).items())}
-
-
-def _one_of(npz: dict | None, h5: dict | None) -> dict:
-    if npz is not None and h5 is not None:
-        notice("ExPose outputs both as npz files and in an h5 file; the npz files are used")
-    return npz if npz is not None else h5
-
-
-def expose_source_stages(module: str, prefix: str, npz_source: str, h5_source: str | None):
-    """``<prefix>_expose_npz`` (grouped), ``<prefix>_expose_h5`` (expand) and their union ``<prefix>_expose``."""
-    npz = declare(module, _expose_samples, f"{prefix}_expose_npz", version="1", inputs={"files": Input(npz_source)},
-                  output=EXPOSE_SAMPLE, granularity="group", group_by=by_sample)
-    if h5_source is None:
-        return [npz], npz.name
-    h5 = declare(module, _expose_h5_samples, f"{prefix}_expose_h5", version="1", inputs={"h5": Input(h5_source)},
-                 output=EXPOSE_SAMPLE, expand=True)
-    union = declare(module, _one_of, f"{prefix}_expose", version="1",
-                    inputs={"npz": Input(npz.name, optional=True), "h5": Input(h5.name, optional=True)},
-                    output=EXPOSE_SAMPLE)
-    return [npz, h5, union], union.name
 
 
 # -- selection, pairing, trajectory ---------------------------------------------------------------
@@ -139,6 +85,7 @@ def _finish_sequence(rot_kinect: np.ndarray, present: np.ndarray, root: np.ndarr
     return {**arrays, "rest": rest.astype(np.float32), "meta": meta}
 
 
+@family(version="1", params=SequenceParams, output=XPOSE_SEQUENCE, expand=True)
 def ntu_sequence(expose: dict, kinect: dict | None, model: dict, params: SequenceParams, clip_id: str) -> dict:
     """One NTU sample: kept or not, paired with its Kinect bodies, on the Kinect trajectory."""
     from schemas.clip import ClipRecord
@@ -219,6 +166,7 @@ class HumanAct12SequenceParams:
     label_space: Literal["coarse1", "coarse0", "fine1", "fine0"] = "coarse1"
 
 
+@family(version="1", params=HumanAct12SequenceParams, output=XPOSE_SEQUENCE, expand=True)
 def humanact12_sequence(expose: dict, joints: dict | None, model: dict, params: HumanAct12SequenceParams,
                         clip_id: str) -> dict:
     """One HumanAct12 clip: one person, root from the HumanAct12 joints (SMPL joint 0)."""
@@ -259,6 +207,7 @@ class BatchParams:
     batch_size: int = 0  # 0: no batches (paper/closed/fidelity); 100: the release's batches
 
 
+@family(version="1", params=BatchParams, output=XPOSE_JSON, granularity="global")
 def batch_plan(sequences, params: BatchParams) -> dict:
     """The release's batches over the sorted clip ids: clip -> [batch, sequences in it]. Empty when
     batch_size is 0, so that adding a clip changes nothing downstream in batch-free modes."""
@@ -283,6 +232,7 @@ def _persons_first(record: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.swapaxes(record["rotations"], 0, 1), np.swapaxes(record["valid"], 0, 1)
 
 
+@family(version="1", params=SmoothParams, output=XPOSE_SEQUENCE)
 def smoothed(sequence: dict, batches: dict, params: SmoothParams, clip_id: str) -> dict:
     """Temporal smoothing of both persons' rotations (persons as sequences)."""
     from stages.xpose.smoothing import smooth
@@ -335,6 +285,7 @@ def _finger_valid(record: dict, mode: str) -> np.ndarray:
     return valid
 
 
+@family(version="1", params=FingerParams, output=FINGER_AXES, granularity="global")
 def finger_axes(smoothed_clips, batches, params: FingerParams) -> dict:
     """Median axis per hand joint over the whole dataset (``dataset``) or per release batch and
     person slot (``batch``), from the smoothed rotations. Only each clip's hand rotation vectors
@@ -368,6 +319,7 @@ def finger_axes(smoothed_clips, batches, params: FingerParams) -> dict:
                                                       "scope": params.scope}}
 
 
+@family(version="1", output=XPOSE_SEQUENCE)
 def refined(sequence: dict, axes: dict, batches: dict, clip_id: str) -> dict:
     """Finger single-axis refinement of both persons with the axes of the clip's scope (mode and
     scope are the finger-axes stage's: one setting for both)."""
@@ -400,6 +352,7 @@ def refined(sequence: dict, axes: dict, batches: dict, clip_id: str) -> dict:
     return out
 
 
+@family(version="1", output=XPOSE_DSAG)
 def dsag_layout(sequence: dict) -> dict:
     """The DSAG training layout of one sample (docs/xpose.md)."""
     from stages.xpose.layout import dsag_arrays
@@ -410,6 +363,7 @@ def dsag_layout(sequence: dict) -> dict:
     return {**arrays, "meta": meta}
 
 
+@family(version="1", output=XPOSE_ACTOR)
 def actor_layout(sequence: dict) -> dict:
     """ACTOR's pickle entry for person 1: ``poses`` axis-angle, ``joints3D``, label ``y`` as ACTOR
     reads it, a 0-based class index (a 1-based ``ntu1`` / ``coarse1`` label is shifted and its space
@@ -428,6 +382,7 @@ def actor_layout(sequence: dict) -> dict:
                                "translation": "relative to frame 0", "rotations": "axis-angle, dsag52 order"}}
 
 
+@family(version="1", output=XPOSE_JSON, granularity="global")
 def run_report(sequences, refined_clips) -> dict:
     """Counts, the pairing rules' agreement over two-person samples, and per-joint finger residuals."""
     agree, frames, two = 0.0, 0, 0
@@ -449,26 +404,19 @@ def run_report(sequences, refined_clips) -> dict:
             "refined": len(refined_clips)}
 
 
-def refinement_stages(module: str, prefix: str, sequence_stage: str) -> list:
+def refinement_stages(prefix: str, sequence_stage: str) -> list:
     """The shared tail: ``<prefix>_xpose_{batches,smoothed,finger_axes,refined,dsag,actor,report}``."""
     p = f"{prefix}_xpose"
-    batches = declare(module, batch_plan, f"{p}_batches", version="1", inputs={"sequences": Input(sequence_stage)},
-                      params=BatchParams, output=XPOSE_JSON, granularity="global")
-    smooth_st = declare(module, smoothed, f"{p}_smoothed", version="1",
-                        inputs={"sequence": Input(sequence_stage), "batches": Input(batches.name, broadcast=True)},
-                        params=SmoothParams, output=XPOSE_SEQUENCE)
-    axes = declare(module, finger_axes, f"{p}_finger_axes", version="1",
-                   inputs={"smoothed_clips": Input(smooth_st.name), "batches": Input(batches.name)},
-                   params=FingerParams, output=FINGER_AXES, granularity="global")
-    refine_st = declare(module, refined, f"{p}_refined", version="1",
-                        inputs={"sequence": Input(smooth_st.name), "axes": Input(axes.name, broadcast=True),
-                                "batches": Input(batches.name, broadcast=True)},
-                        output=XPOSE_SEQUENCE)
-    dsag = declare(module, dsag_layout, f"{p}_dsag", version="1", inputs={"sequence": Input(refine_st.name)},
-                   output=XPOSE_DSAG)
-    actor = declare(module, actor_layout, f"{p}_actor", version="1", inputs={"sequence": Input(refine_st.name)},
-                    output=XPOSE_ACTOR)
-    report = declare(module, run_report, f"{p}_report", version="1",
-                     inputs={"sequences": Input(sequence_stage), "refined_clips": Input(refine_st.name)},
-                     output=XPOSE_JSON, granularity="global")
+    batches = batch_plan.instance(f"{p}_batches", inputs={"sequences": Input(sequence_stage)})
+    smooth_st = smoothed.instance(f"{p}_smoothed", inputs={"sequence": Input(sequence_stage),
+                                                           "batches": Input(batches.name, broadcast=True)})
+    axes = finger_axes.instance(f"{p}_finger_axes", inputs={"smoothed_clips": Input(smooth_st.name),
+                                                            "batches": Input(batches.name)})
+    refine_st = refined.instance(f"{p}_refined", inputs={"sequence": Input(smooth_st.name),
+                                                         "axes": Input(axes.name, broadcast=True),
+                                                         "batches": Input(batches.name, broadcast=True)})
+    dsag = dsag_layout.instance(f"{p}_dsag", inputs={"sequence": Input(refine_st.name)})
+    actor = actor_layout.instance(f"{p}_actor", inputs={"sequence": Input(refine_st.name)})
+    report = run_report.instance(f"{p}_report", inputs={"sequences": Input(sequence_stage),
+                                                        "refined_clips": Input(refine_st.name)})
     return [batches, smooth_st, axes, refine_st, dsag, actor, report]

@@ -20,7 +20,7 @@ import io
 import numpy as np
 
 from pipeline import Array, Dag, Input, Json, Schema, Source, stage
-from stages import sources as s
+from stages.datasets import humanact12 as s
 
 PREVIEW = Schema(name="preview", version="1", fields={"gif": Array("uint8", (None,)),
                  "sheet_png": Array("uint8", (None,)), "meta": Json()})

@@ -92,7 +92,7 @@ def test_train_umcvae_dag_keeps_the_film_bank_and_samples(tmp_path: Path):
 
 
 def test_train_dsag_dag_trains_on_ntu_xpose_and_samples_two_persons(tmp_path: Path):
-    mp("synth", "--out", str(tmp_path / "raw"), "--sources", "xpose", "--clips", "12", "--seed", "3")
+    mp("synth", "--out", str(tmp_path / "raw"), "--sources", "expose", "--clips", "12", "--seed", "3")
     (tmp_path / "pipeline.toml").write_text(DSAG_TOML)
     mp("-C", str(tmp_path), "run")  # HumanAct12-Xpose is not configured here: its trainer is skipped
     record = Workspace.open(tmp_path).read_outputs("dsag_ntu")["*"]

@@ -17,7 +17,7 @@ from stages.readers.amass import NoMotionData, normalise_fps, read_amass_npz
 from stages.readers.babel import amass_rel_path, load_babel_json, load_featp_fps, load_label_index, segment_table
 from stages.synth import amass_release as ar
 from stages.synth import motion as mo
-from stages.synth.datasets import release_count
+from stages.synth.release_scale import release_count
 from stages.synth.humanact12_release import synth_humanact12_release
 from stages.synth.humanml3d_writer import synth_humanml3d
 

@@ -68,7 +68,7 @@ def _clip_label_name(ws: Path, stage: str, clip: str, space: str) -> str:
 @pytest.fixture(scope="module")
 def raw(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("raw")
-    mp("synth", "--out", str(root), "--sources", "xpose", "--clips", "16", "--seed", "3")
+    mp("synth", "--out", str(root), "--sources", "expose", "--clips", "16", "--seed", "3")
     return root
 
 

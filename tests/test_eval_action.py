@@ -186,7 +186,7 @@ def test_eval_stage_rebuild_gives_identical_bytes(umcvae_ws: Path):
 
 def test_eval_dsag_stage_on_ntu_xpose(tmp_path_factory):
     root = build_workspace(tmp_path_factory.getbasetemp() / "eval_dsag_ws", DSAG_TOML,
-                           ["--sources", "xpose", "--clips", "12", "--seed", "3"])
+                           ["--sources", "expose", "--clips", "12", "--seed", "3"])
     m = Workspace.open(root).read_outputs("eval_dsag_ntu")["*"]["metrics"]
     assert m["model"]["kind"] == "dsag" and m["dataset"]["view"] == "dsag"
     assert m["evaluator"]["stage"] == "recognizer_ntu"

@@ -71,7 +71,7 @@ def test_fsspec_store_round_trip(memory_url, atomic_put):
 
 def test_a_missing_or_unknown_backend_is_a_clear_error(tmp_path):
     from pipeline.dag import Source
-    from pipeline.sources import scan_source
+    from pipeline.scan import scan_source
 
     with pytest.raises(ConfigError, match=r"store.blobs 'nosuchproto://b/x': cannot open it: .*nosuchproto"):
         open_blob_store("nosuchproto://b/x")
@@ -273,7 +273,7 @@ def test_group_by_sizes_of_a_remote_source_come_from_its_listing(tmp_path, memor
     from pipeline import Array, Input, Schema, Source, stage
     from pipeline.planner import Availability, Planner
     from pipeline.remote_sources import scan_remote_source
-    from pipeline.sources import scan_source
+    from pipeline.scan import scan_source
 
     fs = fsspec.filesystem("memory")
     payload = {"a.txt": b"1 2 3", "b.txt": b"4 5 6 7 8 9", "c.txt": b""}

@@ -194,7 +194,7 @@ def test_source_change_reason_and_clip_filter(toy):
 def test_source_rescan_reuses_memoised_digests(toy):
     from pipeline.dag import Source
     from pipeline.manifest import Manifest
-    from pipeline.sources import scan_source
+    from pipeline.scan import scan_source
 
     toy.run()
     m = Manifest(toy.root / ".motionpipe" / "manifest.sqlite", readonly=True)

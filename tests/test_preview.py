@@ -240,11 +240,10 @@ def test_render_preview_record_meta():
 
 DAG = '''"""Test DAG: HumanAct12 raw clips and their previews."""
 from pipeline import Dag, Source
-from stages import sources as s
-from stages.declare import bind
+from stages.datasets import humanact12 as s
 from stages.preview_stages import preview_stages
 
-_previews = bind(globals(), preview_stages(__name__, "preview_ha", "humanact12_clip"))
+_previews = preview_stages("preview_ha", "humanact12_clip")
 dag = Dag("preview_test", sources=[Source("humanact12", pattern="*.npy")], stages=[s.humanact12_clip, *_previews])
 '''
 

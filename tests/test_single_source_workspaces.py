@@ -57,11 +57,11 @@ CASES: dict[str, tuple[dict[str, str], set[str], set[str]]] = {
 @pytest.fixture(scope="module")
 def raw(tmp_path_factory) -> Path:
     """Every synthetic source, once."""
-    from stages.synth.datasets import SOURCES, synthesize
+    from stages.datasets.catalogue import synth_names, synthesize
     from stages.synth.xpose_dataset import synth_xpose
 
     root = tmp_path_factory.mktemp("single_source") / "raw"
-    synthesize(root, list(SOURCES), CLIPS, 0)
+    synthesize(root, synth_names(), CLIPS, 0)
     synth_xpose(root / "xpose", CLIPS, 1)
     return root
 

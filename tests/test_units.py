@@ -1205,7 +1205,7 @@ def test_bind_params_table_errors_name_the_key(value, expected):
 
 def test_source_pattern_braces_and_folder_crossing_star():
     from pipeline.errors import SourceError
-    from pipeline.sources import expand_braces, pattern_matcher
+    from pipeline.source_files import expand_braces, pattern_matcher
 
     assert expand_braces("{a,b}/x{1,2}.txt") == ["a/x1.txt", "a/x2.txt", "b/x1.txt", "b/x2.txt"]
     match = pattern_matcher("{train,val,train_val}.txt")

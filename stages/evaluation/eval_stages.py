@@ -16,11 +16,12 @@ import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from pipeline import notice
+from pipeline import Input, family, notice
+from schemas.evaluation import EVAL_METRICS
 from stages.evaluation.action_protocol import ProtocolParams
 
 
@@ -61,9 +62,11 @@ def skipped_output(reason: str, **what: Any) -> dict:
     return {"metrics": to_json({"skipped": reason, **what}), "length_plot_png": np.zeros(0, np.uint8)}
 
 
+@family(version="1", params=ActionEvalParams, output=EVAL_METRICS, granularity="global")
 def evaluate_stage(model: Any, recognizer: Any, shards: Any, shard_set: dict, params: ActionEvalParams, *,
                    model_stage: str, recognizer_stage: str) -> dict:
-    """The body of an ``eval_*`` stage (global): inputs as the engine passes them ({"*": record})."""
+    """An ``eval_*`` stage (global; inputs as the engine passes them, {"*": record}), naming its
+    model and recognizer stages in the metrics (the bindings)."""
     from stages.evaluation.action_protocol import EvaluationError, TooFewClips, evaluate_record
     from stages.evaluation.lengths import length_plot_png
     from stages.train_stages import materialise
@@ -91,36 +94,21 @@ def evaluate_stage(model: Any, recognizer: Any, shards: Any, shard_set: dict, pa
     return {"metrics": to_json(out), "length_plot_png": np.frombuffer(png, np.uint8).copy()}
 
 
-def eval_stage_function(model_stage: str, recognizer_stage: str) -> Callable[..., dict]:
-    """The stage function of one ``eval_*`` stage (ports ``model``, ``recognizer``, ``shards``,
-    ``shard_set``), naming its model and recognizer stages in the metrics."""
-    def evaluate(model: Any, recognizer: Any, shards: Any, shard_set: dict, params: ActionEvalParams) -> dict:
-        return evaluate_stage(model, recognizer, shards, shard_set, params, model_stage=model_stage,
-                              recognizer_stage=recognizer_stage)
-
-    return evaluate
+def view_ports(view: str) -> dict[str, Input]:
+    """A view's ``shards`` and ``shard_set`` ports (the shards port first: a global stage's first
+    port lists the clips it reads)."""
+    return {"shards": Input(f"{view}_shards"), "shard_set": Input(f"{view}_shard_set")}
 
 
-def declare_eval(module: str, name: str, model_stage: str, recognizer_stage: str, view: str):
-    """The declared ``eval_*`` stage of a DAG module (bind it to ``module.<name>``)."""
-    from pipeline import Input
-    from schemas.evaluation import EVAL_METRICS
-    from stages.declare import declare
-
-    return declare(module, eval_stage_function(model_stage, recognizer_stage), name, version="1",
-                   # the shards port first: a global stage's first port lists the clips it reads
-                   inputs={"shards": Input(f"{view}_shards"), "shard_set": Input(f"{view}_shard_set"),
-                           "model": Input(model_stage), "recognizer": Input(recognizer_stage)},
-                   params=ActionEvalParams, output=EVAL_METRICS, granularity="global")
+def action_eval(name: str, model_stage: str, recognizer_stage: str, view: str):
+    """The ``eval_*`` stage ``name``: an instance of :func:`evaluate_stage`."""
+    return evaluate_stage.instance(name, inputs={**view_ports(view), "model": Input(model_stage),
+                                                 "recognizer": Input(recognizer_stage)},
+                                   model_stage=model_stage, recognizer_stage=recognizer_stage)
 
 
-def declare_recognizer(module: str, name: str, view: str):
-    """The declared recognizer-training stage on a view's shards (``recognizer_training``)."""
-    from pipeline import Input
-    from stages.declare import declare
+def recognizer(name: str, view: str):
+    """The recognizer-training stage ``name`` on a view's shards (``recognizer_training``)."""
     from stages.evaluation import recognizer_training as rt
-    from stages.train_stages import CHECKPOINT
 
-    return declare(module, rt.train_recognizer_stage, name, version="1",
-                   inputs={"shards": Input(f"{view}_shards"), "shard_set": Input(f"{view}_shard_set")},
-                   params=rt.RecognizerParams, output=CHECKPOINT, granularity="global")
+    return rt.train_recognizer_stage.instance(name, inputs=view_ports(view))

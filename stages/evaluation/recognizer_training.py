@@ -16,6 +16,9 @@ from typing import Any, Literal
 
 import numpy as np
 
+from pipeline import family
+from stages.train_stages import CHECKPOINT
+
 
 @dataclass(frozen=True)
 class RecognizerParams:
@@ -174,6 +177,7 @@ def read_view(shards: Any, shard_set: dict, split: str) -> tuple[list[str], list
     return [r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]
 
 
+@family(version="1", params=RecognizerParams, output=CHECKPOINT, granularity="global")
 def train_recognizer_stage(shards: Any, shard_set: dict, params: RecognizerParams) -> dict:
     """The recognizer of one view (global stage): trained on ``params.split``, stored as a
     CHECKPOINT record; a view without training samples gives a placeholder (``meta.skipped``)."""

@@ -21,7 +21,12 @@ from typing import Any, Literal
 
 import numpy as np
 
+from pipeline import Input, stage
+from schemas.evaluation import EVAL_METRICS
 from stages.evaluation.t2m_protocol import ProtocolParams
+from stages.train_stages import CHECKPOINT
+
+HML263_PORTS = {"shards": Input("hml263_shards"), "shard_set": Input("hml263_shard_set")}
 
 
 @dataclass(frozen=True)
@@ -59,6 +64,8 @@ def _items(shards: Any, shard_set: dict, split: str, min_length: int, max_length
     return load_items(folder, split, min_length=min_length, max_length=max_length)
 
 
+@stage(name="t2m_evaluator", version="1", inputs=HML263_PORTS, params=EvaluatorTrainParams, output=CHECKPOINT,
+       granularity="global")
 def train_evaluator_stage(shards: Any, shard_set: dict, params: EvaluatorTrainParams) -> dict:
     """Train our evaluator on the hml263 train split (a checkpoint record, kind ``t2m-evaluator``)."""
     import torch
@@ -183,32 +190,18 @@ def _evaluate(mode: str, shards: Any, shard_set: dict, vq: dict, evaluator: dict
     return _output(out, f"{stage}: mean length by real-length bucket")
 
 
+@stage(name="eval_t2mgpt_vq", version="1",
+       inputs={**HML263_PORTS, "vq": Input("t2mgpt_vq"), "evaluator": Input("t2m_evaluator")},
+       params=T2MEvalParams, output=EVAL_METRICS, granularity="global")
 def eval_vq_stage(shards: Any, shard_set: dict, vq: dict, evaluator: dict, params: T2MEvalParams) -> dict:
     """VQ-VAE reconstruction metrics (FID, retrieval, MPJPE mm) on the hml263 test split."""
     return _evaluate("reconstruction", shards, shard_set, vq, evaluator, params)
 
 
+@stage(name="eval_t2mgpt", version="1",
+       inputs={**HML263_PORTS, "vq": Input("t2mgpt_vq"), "gpt": Input("t2mgpt_gpt"), "evaluator": Input("t2m_evaluator")},
+       params=T2MEvalParams, output=EVAL_METRICS, granularity="global")
 def eval_gpt_stage(shards: Any, shard_set: dict, vq: dict, gpt: dict, evaluator: dict, params: T2MEvalParams) -> dict:
     """Text-to-motion metrics of the GPT + VQ-VAE on the hml263 test split."""
     return _evaluate("generation", shards, shard_set, vq, evaluator, params, gpt=gpt)
 
-
-def declare_t2m_stages(module: str) -> list:
-    """``t2m_evaluator``, ``eval_t2mgpt_vq``, ``eval_t2mgpt`` declared for a DAG module (bind them)."""
-    from pipeline import Input
-    from schemas.evaluation import EVAL_METRICS
-    from stages.declare import declare
-    from stages.train_stages import CHECKPOINT
-
-    view = {"shards": Input("hml263_shards"), "shard_set": Input("hml263_shard_set")}
-    return [
-        declare(module, train_evaluator_stage, "t2m_evaluator", version="1", inputs=dict(view),
-                params=EvaluatorTrainParams, output=CHECKPOINT, granularity="global"),
-        declare(module, eval_vq_stage, "eval_t2mgpt_vq", version="1",
-                inputs={**view, "vq": Input("t2mgpt_vq"), "evaluator": Input("t2m_evaluator")},
-                params=T2MEvalParams, output=EVAL_METRICS, granularity="global"),
-        declare(module, eval_gpt_stage, "eval_t2mgpt", version="1",
-                inputs={**view, "vq": Input("t2mgpt_vq"), "gpt": Input("t2mgpt_gpt"),
-                        "evaluator": Input("t2m_evaluator")},
-                params=T2MEvalParams, output=EVAL_METRICS, granularity="global"),
-    ]

@@ -30,7 +30,7 @@ def clip_stages(ws: Any) -> list[str]:
     seen: list[str] = []
     for spec in specs:
         for st in load_dag(spec).stages:
-            keyed = getattr(st.func, "__wrapped__", None) is by_class  # the previews' re-keyed copies
+            keyed = st.family is by_class  # the previews' re-keyed copies
             if st.output.name == "clip" and not keyed and st.name not in seen:
                 seen.append(st.name)
     return seen

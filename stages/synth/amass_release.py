@@ -49,7 +49,7 @@ import numpy as np
 
 from stages.synth import motion as mo
 from stages.synth.amass_writer import _dmpls, _subject, amass_poses_from_motion, write_amass_npz, write_shape_npz
-from stages.synth.datasets import release_subset
+from stages.synth.release_scale import release_subset
 
 RELEASE_FILES = 12_660  # featp_2_fps.json entries (sources.md §4.1 [V])
 RELEASE_RATES = {120.0: 7560, 100.0: 4367, 60.0: 638, 250.0: 57, 150.0: 9, 120.00004577636719: 17,

@@ -1,5 +1,10 @@
 """``motionpipe synth``: whole synthetic raw datasets in each source's exact native format.
 
+The ``write_*`` and ``release_*`` functions are the writers the dataset modules name
+(``stages/datasets/*.py``, ``Synth``), all with one signature:
+``write_x(out, n_clips, seed, *, quirks, written)`` and ``release_x(out, scale, seed, *, options)``
+(``written``: what the writers before returned; ``options``: ``ntu60`` and the ``sources`` asked for).
+
 Motion comes from ``stages.synth.motion`` (SMPL-24, a different motion per action class); the
 per-source writers lay it out as the real release does. Joint sets a source has and SMPL-24
 lacks (Kinect's hand tips, SPIN's face points) are placed next to the nearest SMPL joint: the
@@ -14,51 +19,8 @@ from typing import Any
 import numpy as np
 
 from stages.synth import motion as mo
-
-SOURCES = ("humanact12", "uestc", "ntu", "amass", "babel", "humanml3d", "h36m")
-# Written only when asked for: ExPose outputs + Kinect files + videos for the Xpose DAGs (own folder).
-EXTRA_SOURCES = ("xpose",)
-# Sources written over another's clips: BABEL annotates AMASS; HumanML3D indexes AMASS + HumanAct12.
-NEEDS = {"babel": ("amass",), "humanml3d": ("amass", "humanact12")}
-
-# Our procedural actions in each source's label space (documented names in the readers).
-HUMANACT12_FINE = {"walk": 201, "jump": 402, "sit": 701, "throw": 1201, "arm_raise": 604, "wave": 1001}
-UESTC_ACTION = {"walk": 1, "jump": 7, "sit": 3, "throw": 12, "arm_raise": 29, "wave": 18}
-
-# SPIN-49 joint -> nearest SMPL-24 joint (by name; face and foot points reuse head and feet).
-_SPIN_FROM_SMPL = {
-    "Nose": 15, "Neck": 12, "RShoulder": 17, "RElbow": 19, "RWrist": 21, "LShoulder": 16, "LElbow": 18,
-    "LWrist": 20, "MidHip": 0, "RHip": 2, "RKnee": 5, "RAnkle": 8, "LHip": 1, "LKnee": 4, "LAnkle": 7,
-    "REye": 15, "LEye": 15, "REar": 15, "LEar": 15, "LBigToe": 10, "LSmallToe": 10, "LHeel": 7,
-    "RBigToe": 11, "RSmallToe": 11, "RHeel": 8, "rankle": 8, "rknee": 5, "rhip": 2, "lhip": 1, "lknee": 4,
-    "lankle": 7, "rwrist": 21, "relbow": 19, "rshoulder": 17, "lshoulder": 16, "lelbow": 18, "lwrist": 20,
-    "neck(LSP)": 12, "headtop(LSP)": 15, "pelvis(MPII)": 0, "thorax(MPII)": 9, "spine(H36M)": 6,
-    "jaw(H36M)": 15, "head(H36M)": 15, "nose": 15, "leye": 15, "reye": 15, "lear": 15, "rear": 15,
-}
-_HEAD_TOP = 0.1  # metres above the SMPL head joint for SPIN's head-top point
-
-
-def smpl_to_spin49(joints: np.ndarray) -> np.ndarray:
-    """(..., 24, 3) SMPL joints -> (..., 49, 3) approximate SPIN-49 joints."""
-    from schemas.skeletons import SPIN_49
-
-    out = joints[..., [_SPIN_FROM_SMPL[name] for name in SPIN_49.names], :].copy()
-    top = SPIN_49.names.index("headtop(LSP)")
-    out[..., top, 1] += _HEAD_TOP
-    return out
-
-
-def release_count(scale: float, total: int) -> int:
-    """How many of a release's ``total`` items ``synth --scale`` writes: ``round(scale * total)``,
-    at least one; ``scale`` must be in (0, 1]."""
-    if not 0 < scale <= 1:
-        raise ValueError(f"--scale must be in (0, 1], got {scale}")
-    return max(1, round(scale * total))
-
-
-def release_subset(scale: float, total: int, rng: np.random.Generator) -> np.ndarray:
-    """Sorted indices of a seeded random :func:`release_count` of a release's ``total`` items."""
-    return np.sort(rng.permutation(total)[:release_count(scale, total)])
+from stages.synth.action_labels import HUMANACT12_FINE, UESTC_ACTION
+from stages.synth.spin49 import smpl_to_spin49
 
 
 def _clip_plan(n_clips: int, actions: tuple[str, ...], rng: np.random.Generator) -> list[tuple[str, int, int]]:
@@ -107,49 +69,89 @@ def synth_uestc(root: Path, n_clips: int, seed: int) -> dict[str, Any]:
     return {"folder": str(root / "uestc"), "videos": len(names)}
 
 
-def synthesize(out: Path, sources: list[str], n_clips: int, seed: int, quirks: bool = False) -> dict[str, Any]:
-    """Write every requested source under ``out`` (plus the sources they annotate, see
-    :data:`NEEDS`); returns what was written, per source."""
-    unknown = [s for s in sources if s not in SOURCES + EXTRA_SOURCES]
-    if unknown:
-        raise ValueError(f"unknown source(s) {', '.join(unknown)} (choose from {', '.join(SOURCES + EXTRA_SOURCES)})")
-    wanted = set(sources)
-    for source in sources:
-        wanted.update(NEEDS.get(source, ()))
-    written: dict[str, Any] = {}
-    for k, source in enumerate(SOURCES):
-        if source not in wanted:
-            continue
-        source_seed = seed * 1000 + k
-        if source == "humanact12":
-            written[source] = synth_humanact12(out, n_clips, source_seed)
-        elif source == "uestc":
-            written[source] = synth_uestc(out, n_clips, source_seed)
-        elif source == "ntu":
-            from stages.synth.ntu_dataset import synth_ntu
+def write_humanact12(out: Path, n_clips: int, seed: int, *, quirks: bool, written: dict) -> dict[str, Any]:
+    return synth_humanact12(out, n_clips, seed)
 
-            written[source] = synth_ntu(out, n_clips, source_seed, quirks=quirks)
-        elif source == "amass":
-            from stages.synth.amass_writer import synth_amass
 
-            written[source] = synth_amass(out, n_clips, source_seed)
-        elif source == "babel":
-            from stages.synth.babel_writer import synth_babel
+def write_uestc(out: Path, n_clips: int, seed: int, *, quirks: bool, written: dict) -> dict[str, Any]:
+    return synth_uestc(out, n_clips, seed)
 
-            written[source] = synth_babel(out, _smplh_clips(written), source_seed)
-        elif source == "humanml3d":
-            from stages.synth.humanml3d_writer import synth_humanml3d
 
-            written[source] = synth_humanml3d(out, _smplh_clips(written), written["humanact12"]["names"], source_seed)
-        else:
-            from stages.synth.h36m_writer import synth_h36m
+def write_ntu(out: Path, n_clips: int, seed: int, *, quirks: bool, written: dict) -> dict[str, Any]:
+    from stages.synth.ntu_dataset import synth_ntu
 
-            written[source] = synth_h36m(out, n_clips, source_seed)
-    if "xpose" in wanted:
-        from stages.synth.xpose_dataset import synth_xpose
+    return synth_ntu(out, n_clips, seed, quirks=quirks)
 
-        written["xpose"] = synth_xpose(out / "xpose", n_clips, seed * 1000 + len(SOURCES), quirks=quirks)
-    return written
+
+def write_amass(out: Path, n_clips: int, seed: int, *, quirks: bool, written: dict) -> dict[str, Any]:
+    from stages.synth.amass_writer import synth_amass
+
+    return synth_amass(out, n_clips, seed)
+
+
+def write_babel(out: Path, n_clips: int, seed: int, *, quirks: bool, written: dict) -> dict[str, Any]:
+    from stages.synth.babel_writer import synth_babel
+
+    return synth_babel(out, _smplh_clips(written), seed)
+
+
+def write_humanml3d(out: Path, n_clips: int, seed: int, *, quirks: bool, written: dict) -> dict[str, Any]:
+    from stages.synth.humanml3d_writer import synth_humanml3d
+
+    return synth_humanml3d(out, _smplh_clips(written), written["humanact12"]["names"], seed)
+
+
+def write_h36m(out: Path, n_clips: int, seed: int, *, quirks: bool, written: dict) -> dict[str, Any]:
+    from stages.synth.h36m_writer import synth_h36m
+
+    return synth_h36m(out, n_clips, seed)
+
+
+def write_xpose(out: Path, n_clips: int, seed: int, *, quirks: bool, written: dict) -> dict[str, Any]:
+    """The Xpose set (ExPose outputs, Kinect files, HumanAct12 clips, videos) in its own folder."""
+    from stages.synth.xpose_dataset import synth_xpose
+
+    return synth_xpose(out / "xpose", n_clips, seed, quirks=quirks)
+
+
+def release_ntu(out: Path, scale: float, seed: int, *, options: dict) -> dict[str, Any]:
+    from stages.synth.ntu_release import synth_ntu_release
+
+    return synth_ntu_release(out, scale, seed, release="ntu60" if options.get("ntu60") else "ntu120")
+
+
+def release_humanact12(out: Path, scale: float, seed: int, *, options: dict) -> dict[str, Any]:
+    from stages.synth.humanact12_release import synth_humanact12_release
+
+    return synth_humanact12_release(out, scale, seed)
+
+
+def release_uestc(out: Path, scale: float, seed: int, *, options: dict) -> dict[str, Any]:
+    from stages.synth.uestc_release import synth_uestc_release
+
+    return synth_uestc_release(out, scale, seed)
+
+
+def release_h36m(out: Path, scale: float, seed: int, *, options: dict) -> dict[str, Any]:
+    from stages.synth.h36m_writer import synth_h36m_release
+
+    return synth_h36m_release(out, scale, seed)
+
+
+def release_amass(out: Path, scale: float, seed: int, *, options: dict) -> dict[str, Any]:
+    """AMASS with its BABEL JSONs and HumanML3D index; the index also lists the HumanAct12 clips
+    written just before, when they were asked for."""
+    from stages.synth.amass_release import synth_amass_release
+
+    names = sorted(p.name for p in (out / "humanact12").glob("*.npy")) \
+        if "humanact12" in options.get("sources", ()) else []
+    return synth_amass_release(out, scale, seed, humanact12_names=names)
+
+
+def release_expose(out: Path, scale: float, seed: int, *, options: dict) -> dict[str, Any]:
+    from stages.synth.xpose_release import synth_expose_release
+
+    return synth_expose_release(out, scale, seed)
 
 
 def _smplh_clips(written: dict[str, Any]) -> list[dict[str, Any]]:

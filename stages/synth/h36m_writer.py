@@ -25,7 +25,7 @@ import numpy as np
 
 from stages.readers.h36m import ACTIONS, FPS, NUM_COLUMNS, NUM_JOINTS, SPLITS, parse_expmap_text
 from stages.readers.h36m_positions import (VIDEOPOSE3D_DROPPED, d3_file_stem, parse_take, videopose3d_key)
-from stages.synth.datasets import release_count
+from stages.synth.release_scale import release_count
 
 __all__ = [
     "CONSTANT_COLUMNS", "INTERNAL_TO_WORLD", "ROOT_HEIGHT_MM", "expmap_text", "write_expmap_txt",

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from stages.synth import motion as mo
-from stages.synth.datasets import release_subset
+from stages.synth.release_scale import release_subset
 
 RELEASE_CLIPS = 1191
 # Fine-class counts of the 1,191 release names (sources.md §2.1 [V]).

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from stages.synth import motion as mo
-from stages.synth.datasets import release_subset
+from stages.synth.release_scale import release_subset
 from stages.synth.ntu_dataset import NTU_ACTION, smpl_to_kinect25
 from stages.synth.ntu_writer import LEAF_JOINTS, NUM_JOINTS, format_number, project
 

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from stages.synth import motion as mo
-from stages.synth.datasets import release_subset, smpl_to_spin49
+from stages.synth.release_scale import release_subset
+from stages.synth.spin49 import smpl_to_spin49
 
 RELEASE_VIDEOS = 25_600
 ACTIONS, VIEWS, SIDES, SUBJECTS_PER_CELL, SUBJECTS = 40, 8, 2, 40, 118

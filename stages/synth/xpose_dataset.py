@@ -331,7 +331,7 @@ def _add_truth(truth: dict, sample: str, frames_e: np.ndarray, order: np.ndarray
 def _synth_humanact12(root: Path, n: int, stride: int, rng: np.random.Generator, truth: dict,
                       fps: float) -> dict[str, Any]:
     """Raw HumanAct12 clips plus one front-view ExPose detection per ExPose frame."""
-    from stages.synth.datasets import HUMANACT12_FINE
+    from stages.synth.action_labels import HUMANACT12_FINE
     from stages.synth.expose_writer import write_detection
     from stages.synth.humanact12_writer import raw_file_name, write_raw_clip
 

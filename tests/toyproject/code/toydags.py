@@ -35,3 +35,10 @@ partial_dag = Dag("partial", sources=[Source("raw", pattern="*.txt"), Source("ex
                                       Source("models", pattern="*", optional=True, supplementary=True)],
                   stages=[parse, extra_parse, extra_keep, extra_total, extra_report, extra_offset, model_table,
                           with_models])
+
+from toystages.family import Rule, weighted  # noqa: E402
+
+family_dag = Dag("family", sources=[Source("raw", pattern="*.txt")],
+                 stages=[parse, scale,
+                         weighted.instance("doubled", inputs={"values": "parse"}, rule=Rule(2.0)),
+                         weighted.instance("mixed", inputs={"a": "parse", "b": "scale"}, rule=Rule(0.5))])

@@ -1,9 +1,5 @@
-"""AMASS and BABEL stages: motion files -> clip records; BABEL release JSONs -> segment tables
-on those clips -> labelled segment clips.
+"""BABEL: release JSONs over AMASS -> segment tables on the AMASS clips -> labelled segment clips.
 
-* ``amass_body_models`` (global): the SMPL+H / SMPL-X model files in ``[sources.body_models]``,
-  by type and gender.
-* ``amass_clips`` (expand, one child per motion file, none for a subject ``shape.npz``).
 * ``babel_sequences`` (expand): one child per sequence of each release JSON (``<file>/<sid>``).
 * ``babel_sequence`` (1 -> 1): refuses a sequence whose ``feat_p`` leaves the AMASS root, so
   that sequence alone is quarantined.
@@ -16,91 +12,18 @@ on those clips -> labelled segment clips.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field
 from typing import Literal
 
-from pipeline import Input, Json, Schema, notice, stage
-from pipeline.sources import SourceFile
+from pipeline import Input, Json, Schema, Source, SourceFile, stage
 from schemas.clip import CLIP_SCHEMA, ClipRecord
+from stages.datasets import Dataset, Synth, release_id
 
-BODY_MODELS = Schema(name="body_model_files", version="1", body=Json())
 BABEL_SEQUENCE = Schema(name="babel_sequence", version="1", body=Json())
 BABEL_INDEX = Schema(name="babel_index", version="1", body=Json())
 BABEL_ANNOTATION = Schema(name="babel_annotation", version="1", body=Json())  # {sequences, segments} of a clip
 LABEL_INDEX = Schema(name="label_index", version="1", body=Json())
-AMASS_NUM_BETAS = 10  # shape coefficients the SMPL+H / SMPL-X models take (smplx: 10 for AMASS's 16-beta files)
 
-@stage(name="amass_body_models", version="1", inputs={"files": Input("body_models")}, output=BODY_MODELS,
-       granularity="global")
-def amass_body_models(files) -> dict:
-    """``{model_type: {gender: {path, rel, digest}}}`` of the SMPL+H and SMPL-X files found.
-    Their digests are in this output, so replacing a model file reruns the clips that use it."""
-    from stages.body_models import model_file_kind
-
-    found: dict[str, dict[str, dict]] = {}
-    for clip in files:
-        f = files[clip]
-        kind = model_file_kind(f.rel)
-        if kind is None:
-            continue
-        model_type, gender = kind
-        if model_type not in ("smplh", "smplx"):
-            continue
-        if gender in found.get(model_type, {}):
-            raise ValueError(f"body_models: two {model_type} {gender} model files: "
-                             f"{found[model_type][gender]['rel']} and {f.rel}")
-        found.setdefault(model_type, {})[gender] = {"path": f.path, "rel": f.rel, "digest": f.digest}
-    return found
-
-
-@functools.lru_cache(maxsize=8)
-def _cached_model(model_type: str, path: str, gender: str, digest: str, num_betas: int):
-    from stages.body_models import BodyModelConfig, load_body_model
-
-    return load_body_model(BodyModelConfig(model_type, path, gender, num_betas))
-
-
-def model_for(models: dict, model_type: str, gender: str, num_betas: int = 10):
-    """The loaded model of ``model_type`` for ``gender`` (falling back to neutral), or None."""
-    by_gender = models.get(model_type, {})
-    info = by_gender.get(gender) or by_gender.get("neutral")
-    if info is None:
-        return None, None
-    return _cached_model(model_type, info["path"], gender if gender in by_gender else "neutral",
-                         info["digest"], num_betas), info
-
-
-def _peek_layout(path: str) -> tuple[str, str]:
-    """(model type, gender) of an AMASS file without reading its motion."""
-    from stages.readers.amass import peek_amass
-
-    return peek_amass(path)
-
-
-@stage(name="amass_clips", version="1",
-       inputs={"raw": Input("amass"), "models": Input("amass_body_models", broadcast=True)},
-       output=CLIP_SCHEMA, expand=True)
-def amass_clips(raw: SourceFile, models: dict, clip_id: str) -> dict:
-    """One AMASS ``.npz`` (SMPL+H G or SMPL-X G). Joints from the file's own gender model when
-    ``[sources.body_models]`` has one, else the default skeleton. Subject ``shape.npz`` files
-    give no clip (a notice says so)."""
-    from stages.readers.amass import NoMotionData, read_amass_npz
-    from stages.readers.paths import PathEscapeError, inside_root
-
-    if not inside_root(raw.path, raw.rel):
-        raise PathEscapeError(f"{raw.rel}: resolves outside the AMASS source root (a symlink out?); refused")
-    try:
-        model_type, gender = _peek_layout(raw.path)
-    except NoMotionData as exc:
-        notice(str(exc))
-        return {}
-    model, _ = model_for(models, model_type, gender, AMASS_NUM_BETAS)
-    record = read_amass_npz(raw.path, rel=raw.rel, digest=raw.digest, body_model=model)
-    return {clip_id: record.validate().to_record()}
-
-
-# -- BABEL ------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class BabelPathParams:
@@ -211,3 +134,15 @@ def babel_segments(annotation: dict, clip: dict, labels: dict, params: SegmentPa
     cuts = cut_segments(record, segments, labels, subset=params.subset, require_label=params.require_label,
                         min_frames=params.min_frames)
     return {c.clip_id: c.validate().to_record() for c in cuts}
+
+
+DATASET = Dataset(
+    name="babel", title="BABEL (release JSONs over AMASS)",
+    sources=(Source("babel", pattern="{train,val,test,extra_train,extra_val}.json", optional=True),
+             Source("babel_labels", pattern="action_label_2_idx.json", clip_id=release_id, optional=True,
+                    supplementary=True)),
+    stages=(babel_sequences, babel_sequence, babel_index, babel_annotations, babel_label_index, babel_segments),
+    synth=Synth(write="stages.synth.datasets:write_babel", seed_slot=4, needs=("amass",), release_by="amass"),
+    example_paths={"babel": "raw/babel/babel_v1.0_release", "babel_labels": "raw/babel"},
+    docs=("docs/sources.md", "BABEL"),
+)

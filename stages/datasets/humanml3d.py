@@ -1,4 +1,4 @@
-"""HumanML3D's joint set rebuilt from AMASS + HumanAct12 + SMPL+H models, as its
+"""HumanML3D (index.csv, texts, split lists): its joint set rebuilt from AMASS + HumanAct12 + SMPL+H models, as its
 ``raw_pose_processing`` notebook does (humanml3d_t2mgpt.md §2), in stages:
 
 * ``hml_index_rows`` (expand): ``index.csv`` -> one row per new name (``000000``);
@@ -21,13 +21,18 @@ from typing import Literal
 
 import numpy as np
 
-from pipeline import Input, Json, Schema, stage
-from pipeline.sources import SourceFile
+from pipeline import Input, Json, Schema, Source, SourceFile, stage
 from schemas.clip import CLIP_SCHEMA, ClipRecord
+from stages.datasets import Dataset, Synth, release_id
 
 INDEX_ROW = Schema(name="hml_index_row", version="1", body=Json())
 ROWS_BY_SOURCE = Schema(name="hml_rows_by_source", version="1", body=Json())
 SPLITS = Schema(name="hml_splits", version="1", body=Json())
+
+
+def text_id(rel: str) -> str:
+    """``texts/000000.txt`` -> ``000000``."""
+    return rel.rsplit("/", 1)[-1].rsplit(".", 1)[0]
 
 
 def _notes(record: ClipRecord, *more: str) -> list[str]:
@@ -100,7 +105,8 @@ def humanml3d_gender(source_meta: dict, rule: str) -> str:
 def hml_pose_data(clip: dict, models: dict, params: PoseDataParams) -> dict:
     """An AMASS clip as HumanML3D's ``pose_data/*.npy``: SMPL+H joints (52), every
     ``int(fps / 20)``-th frame, axes (x, y, z) -> (x, z, y)."""
-    from stages.amass_babel import AMASS_NUM_BETAS, model_for
+    from stages.body_models import model_for
+    from stages.datasets.amass import AMASS_NUM_BETAS
     from stages.body_models import joints_from_pose
     from stages.readers.humanml3d import TARGET_FPS, amass_pose_data, downsample_step
     from schemas.skeletons import get_mapping
@@ -236,3 +242,18 @@ def hml_texts_of_original(mirror: dict, texts: SourceFile | None, clip_id: str) 
     if clip_id.startswith("M") or texts is None:
         return {}
     return {f"M{clip_id}": {"captions": to_captions(parse_text_file(texts.read_bytes(), texts.rel))}}
+
+
+DATASET = Dataset(
+    name="humanml3d", title="HumanML3D (index.csv, texts, splits)",
+    sources=(Source("hml_index", pattern="index.csv", clip_id=release_id, optional=True),
+             Source("hml_texts", pattern="texts/*.txt", clip_id=text_id, optional=True, supplementary=True),
+             Source("hml_splits_files", pattern="{train,val,test,train_val,all}.txt", optional=True,
+                    supplementary=True)),
+    stages=(hml_index_rows, hml_row, hml_rows_by_source, hml_splits, hml_pose_data, hml_crops, hml_mirror,
+            hml_texts_of_original, humanml3d_joints),
+    synth=Synth(write="stages.synth.datasets:write_humanml3d", seed_slot=5, needs=("amass", "humanact12"),
+                release_by="amass"),
+    example_paths={"hml_index": "raw/humanml3d", "hml_texts": "raw/humanml3d", "hml_splits_files": "raw/humanml3d"},
+    docs=("docs/sources.md", "HumanML3D"),
+)
