@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from .errors import MotionpipeError
 
@@ -178,6 +179,28 @@ def cmd_explain(args: argparse.Namespace) -> int:
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
+    """The verify extensions' checks (if any of them was asked for), then the engine's; the largest exit code."""
+    codes = [c for c in (ext.run(args) for ext in getattr(args, "verify_extensions", ())) if c is not None]
+    if codes and not _has_workspace(args):
+        return max(codes)  # e.g. `verify --shards DIR` outside a workspace: only the extensions' checks
+    return max([_verify_workspace(args), *codes])
+
+
+def _has_workspace(args: argparse.Namespace) -> bool:
+    """Whether ``-C`` (or the current folder) leads to a ``pipeline.toml``, as ``Workspace.open`` looks."""
+    from .config import find_config
+
+    where = Path(args.workspace) if args.workspace else Path.cwd()
+    if where.is_file():
+        return True
+    try:
+        find_config(where)
+    except MotionpipeError:
+        return False
+    return True
+
+
+def _verify_workspace(args: argparse.Namespace) -> int:
     from .inspect import verify
     from .progress import make_reporter
 
@@ -331,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--rebuild: units per stage (a fixed, spread-out choice; 0 = all; default 3)")
     p.add_argument("--stage", action="append", metavar="NAME", help="--rebuild: only these stages")
     p.add_argument("--dag", help="--rebuild: the DAG (default: the workspace's)")
-    p.set_defaults(func=cmd_verify)
+    p.set_defaults(func=cmd_verify, verify_extensions=[])
 
     p = sub.add_parser("gc", help="delete blobs that no current output references")
     p.add_argument("--dry-run", action="store_true")
@@ -366,11 +389,31 @@ PLUGIN_GROUP = "motionpipe.commands"
 def add_plugin_commands(sub: Any) -> None:
     """Commands contributed by installed packages (entry points in ``motionpipe.commands``: a
     function taking the subparsers object). The engine's own commands stay domain-free; the
-    project's dataset commands (convert, inspect, synth, ...) register themselves this way."""
+    project's dataset commands (convert, inspect, synth, ...) register themselves this way; an entry point
+    may also extend ``verify`` (``add_verify_extension``)."""
     from importlib.metadata import entry_points
 
     for ep in sorted(entry_points(group=PLUGIN_GROUP), key=lambda e: e.name):
         ep.load()(sub)
+
+
+@dataclass(frozen=True)
+class VerifyExtension:
+    """A check a plugin adds to ``motionpipe verify`` (docs/engine.md, "The CLI").
+
+    ``add_arguments(parser)`` adds its options to the ``verify`` parser; ``run(args)`` prints its
+    findings and returns an exit code (0 ok, 1 problems), or None when none of its options was given.
+    """
+
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int | None]
+
+
+def add_verify_extension(sub: Any, extension: VerifyExtension) -> None:
+    """Extend ``verify`` of the subparsers object a ``motionpipe.commands`` entry point is given."""
+    verify = sub.choices["verify"]
+    extension.add_arguments(verify)
+    verify.get_default("verify_extensions").append(extension)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

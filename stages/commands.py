@@ -1,5 +1,6 @@
-"""Dataset commands of the ``motionpipe`` CLI: ``synth``, ``convert`` and ``inspect``, plus the
-HumanML3D ones of ``stages.hml3d_commands`` (entry point ``motionpipe.commands``). Heavy imports happen inside the commands, never at registration."""
+"""Dataset commands of the ``motionpipe`` CLI: ``synth``, ``convert``, ``inspect`` and ``verify --shards``
+(their arguments and ``cmd_*`` functions; the command table of ``stages.cli`` registers them), and
+``register``, the ``motionpipe.commands`` entry point. Heavy imports happen inside the commands."""
 
 from __future__ import annotations
 
@@ -292,8 +293,13 @@ def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
 
 
 def register(sub: Any) -> None:
-    """Add the dataset commands to the ``motionpipe`` parser."""
-    p = sub.add_parser("synth", help="write synthetic raw datasets in each source's native format")
+    """The ``motionpipe.commands`` entry point (pyproject.toml): the command table of ``stages.cli``."""
+    from stages.cli import register as register_table
+
+    register_table(sub)
+
+
+def synth_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--clips", type=int, default=12, help="clips per source (default 12)")
     p.add_argument("--seed", type=int, default=0)
@@ -309,85 +315,42 @@ def register(sub: Any) -> None:
                         "counts; docs/scale.md)")
     p.add_argument("--ntu60", action="store_true",
                    help="with --scale: NTU-60's 56,880 names (setups 1-17) instead of NTU-120's 114,480")
-    p.set_defaults(func=cmd_synth)
 
-    p = sub.add_parser("convert", help="convert one raw dataset file to a canonical clip .npz")
+
+def convert_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--source", required=True, choices=sorted(READERS))
     p.add_argument("path", help="the raw file (or, for uestc, the dataset folder)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.npz")
     p.add_argument("--index", type=int, help="entry of a multi-clip file (humanact12-pkl, uestc, videopose3d)")
     p.add_argument("--fk", choices=["correct", "martinez"],
                    help="h36m-expmap: correct forward kinematics (default) or the Martinez reference's, quirks included")
-    p.set_defaults(func=cmd_convert)
 
-    p = sub.add_parser("inspect", help="summarise a raw file or a converted .npz")
+
+def inspect_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("path")
     p.add_argument("--source", choices=sorted(READERS), help="read PATH with this reader")
     p.add_argument("--index", type=int)
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_inspect)
-
-    from stages import hml3d_commands
-
-    hml3d_commands.register(sub)
-
-    from stages.xpose import cli as xpose_cli
-
-    xpose_cli.register(sub)
-    _extend_verify(sub)
-
-    from stages import t2mgpt_sample
-    from stages.models import summary as model_summary
-    from stages.training import cli as training_cli
-
-    model_summary.register(sub)
-    training_cli.register(sub)
-    t2mgpt_sample.register(sub)
-
-    from stages.evaluation import cli as eval_cli
-
-    eval_cli.register(sub)
-
-    from stages.report import cli as report_cli
-
-    report_cli.register(sub)
-
-    from stages.preview import cli as preview_cli
-
-    preview_cli.register(sub)
 
 
-def _extend_verify(sub: Any) -> None:
-    """``motionpipe verify --shards DIR``: also check exported shard sets against their shards.json
-    (the engine's verify stays domain-free; this wraps it)."""
-    verify = sub.choices.get("verify")
-    if verify is None:
-        return
+def shards_arguments(verify: argparse.ArgumentParser) -> None:
+    """``motionpipe verify --shards DIR`` (a verify extension of the engine, see ``stages.cli``)."""
     verify.add_argument("--shards", action="append", metavar="DIR",
                         help="also check an exported shard set (sha256, sizes, indexes) against its shards.json; "
                              "without a workspace only the shard sets are checked")
-    engine_verify = verify.get_default("func")
 
-    def cmd_verify(args: argparse.Namespace) -> int:
-        from pipeline.config import find_config
 
-        rc = 0
-        for folder in args.shards or []:
-            from stages.shards.format import verify_shard_set
+def verify_shards(args: argparse.Namespace) -> int | None:
+    """Check each ``--shards`` folder against its shards.json; 1 if any has problems (None without ``--shards``)."""
+    if not args.shards:
+        return None
+    from stages.shards.format import verify_shard_set
 
-            problems = verify_shard_set(Path(folder))
-            for line in problems:
-                print(line)
-            print(f"{folder}: " + ("shard set OK" if not problems else f"{len(problems)} problem(s)"))
-            rc = rc or (1 if problems else 0)
-        try:
-            where = Path(args.workspace) if args.workspace else Path.cwd()
-            find_config(where.parent if where.is_file() else where)
-        except MotionpipeError:
-            if args.shards:
-                return rc
-            raise
-        return engine_verify(args) or rc
-
-    verify.set_defaults(func=cmd_verify)
-
+    rc = 0
+    for folder in args.shards:
+        problems = verify_shard_set(Path(folder))
+        for line in problems:
+            print(line)
+        print(f"{folder}: " + ("shard set OK" if not problems else f"{len(problems)} problem(s)"))
+        rc = rc or (1 if problems else 0)
+    return rc

@@ -1,5 +1,6 @@
 """HumanML3D commands of the ``motionpipe`` CLI: ``features hml263|recover`` on single files,
-``export hml3d`` (the HumanML3D folder layout from a workspace) and ``validate hml3d``."""
+``export hml3d`` (the HumanML3D folder layout from a workspace) and ``validate hml3d``; the command
+table of ``stages.cli`` registers their ``*_arguments`` and ``cmd_*`` functions."""
 
 from __future__ import annotations
 
@@ -143,17 +144,15 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
-    """Add ``features``, ``export`` and ``validate`` to the ``motionpipe`` parser."""
-    p = sub.add_parser("features", help="HumanML3D 263-dim features of one joints file, or joints back from them")
+def features_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("kind", choices=["hml263", "recover"],
                    help="hml263: (T,22,3) joints -> (T-1,263); recover: (T,263) -> (T,22,3) (recover_from_ric)")
     p.add_argument("input", metavar="IN.npy")
     p.add_argument("-o", "--output", required=True, metavar="OUT.npy")
     p.add_argument("--fixed", action="store_true", help="hml263: correct the reference's quirks (docs/features.md)")
-    p.set_defaults(func=cmd_features)
 
-    p = sub.add_parser("export", help="write a dataset layout from the workspace's outputs")
+
+def export_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("layout", choices=["hml3d", "dsag-h5", "shards", "actor-pkl"],
                    help="hml3d: HumanML3D's new_joints/, new_joint_vecs/, texts/, ...; dsag-h5: DSAG's training "
                         "h5 file; shards: a view's tar shards + shards.json; actor-pkl: ACTOR's pickle of a view")
@@ -166,9 +165,8 @@ def register(sub: Any) -> None:
     p.add_argument("--source", help="actor-pkl: the one dataset to write, required when the view holds several "
                                     "(--view actor: humanact12_actor or uestc)")
     p.add_argument("--overwrite", action="store_true", help="replace a previous export in DIR")
-    p.set_defaults(func=cmd_export)
 
-    p = sub.add_parser("validate", help="re-read an exported layout as the training loaders do; list every problem")
+
+def validate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("layout", choices=["hml3d"])
     p.add_argument("dir", metavar="DIR")
-    p.set_defaults(func=cmd_validate)

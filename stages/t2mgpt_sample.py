@@ -120,11 +120,10 @@ def cmd_sample(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
-    """Add ``motionpipe sample t2mgpt|umcvae|dsag``."""
+def sample_arguments(p: argparse.ArgumentParser) -> None:
+    """``motionpipe sample t2mgpt|umcvae|dsag``."""
     from stages.action_sample import add_arguments
 
-    p = sub.add_parser("sample", help="generate motion from a trained model (t2mgpt, umcvae, dsag)")
     p.add_argument("model", choices=["t2mgpt", "umcvae", "dsag"])
     p.add_argument("--text", help="t2mgpt: the caption")
     p.add_argument("-o", "--output", required=True, metavar="OUT.npy",
@@ -136,4 +135,3 @@ def register(sub: Any) -> None:
     p.add_argument("--stats", metavar="SHARDS", help="with --vq/--gpt: the hml263 shard folder whose t2m_mean/t2m_std "
                                                       "to use (default: the statistics stored in the VQ checkpoint)")
     add_arguments(p)
-    p.set_defaults(func=cmd_sample)

@@ -236,9 +236,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
-    """Add ``motionpipe eval`` (T2M-GPT options from ``t2m_cli`` when it is present)."""
-    p = sub.add_parser("eval", help="evaluate a trained model (umcvae, dsag: action protocol; t2mgpt) -> metrics JSON")
+def eval_arguments(p: argparse.ArgumentParser) -> None:
+    """``motionpipe eval`` (T2M-GPT options from ``t2m_cli`` when it is present)."""
     p.add_argument("checkpoint", metavar="MODEL_CHECKPOINT",
                    help="a checkpoint file from 'motionpipe train', or a workspace training stage (umcvae_humanact12)")
     p.add_argument("-o", "--output", required=True, metavar="METRICS.json")
@@ -266,4 +265,3 @@ def register(sub: Any) -> None:
         t2m_cli = None
     if t2m_cli is not None:
         t2m_cli.add_t2m_arguments(p.add_argument_group("text-to-motion (t2mgpt_vq, t2mgpt_gpt)"))
-    p.set_defaults(func=cmd_eval)

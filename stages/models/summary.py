@@ -86,11 +86,14 @@ def cmd_summary(args: argparse.Namespace) -> int:
 
 
 def register(sub: Any) -> None:
-    """Add ``models summary MODEL --preset P [--json]`` to the ``motionpipe`` parser."""
-    p = sub.add_parser("models", help="neural models: parameter summaries")
-    ms = p.add_subparsers(dest="models_command", required=True, metavar="COMMAND")
-    q = ms.add_parser("summary", help="parameter counts and configuration of a model preset")
+    """Add ``models summary`` (its entry of the ``stages.cli`` table) to ``sub``."""
+    from stages.cli import add_command
+
+    add_command(sub, "models")
+
+
+def summary_arguments(q: argparse.ArgumentParser) -> None:
+    """``models summary MODEL --preset P [--json]``."""
     q.add_argument("model", choices=sorted(MODELS))
     q.add_argument("--preset", choices=PRESETS, default="paper", help="paper (README configuration; default) or tiny")
     q.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    q.set_defaults(func=cmd_summary)

@@ -140,10 +140,8 @@ def cmd_preview(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
-    """Add ``motionpipe preview``."""
-    p = sub.add_parser("preview", help="render a clip's skeleton animation (mp4, gif, webp) or a contact sheet "
-                                       "(png, exr with depth)")
+def preview_arguments(p: argparse.ArgumentParser) -> None:
+    """``motionpipe preview``."""
     p.add_argument("clip", metavar="CLIP_ID", help="a clip id of the workspace, or a .npy joints file / convert .npz")
     p.add_argument("-o", "--output", metavar="FILE", help="default: CLIP_ID.FORMAT in the current folder")
     p.add_argument("--format", choices=FORMATS, help="default: from FILE's suffix, else gif")
@@ -160,4 +158,3 @@ def register(sub: Any) -> None:
     p.add_argument("--skeleton", help=".npy input: skeleton id (default: guessed from the joint count)")
     p.add_argument("--frame", default="canonical",
                    help=".npy input: its coordinate frame (canonical, z_up, kinect_camera, humanml3d, ...)")
-    p.set_defaults(func=cmd_preview)

@@ -70,14 +70,11 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
-    """Add ``motionpipe report`` to the CLI (nothing heavy is imported here)."""
-    p = sub.add_parser("report", help="write a static HTML report of the workspace (sources, quarantine, "
-                                      "stages, shards, previews, evaluation, lineage)")
+def report_arguments(p: argparse.ArgumentParser) -> None:
+    """``motionpipe report`` (nothing heavy is imported here)."""
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="report folder (index.html and figures)")
     p.add_argument("--clip", metavar="ID", help="clip whose lineage is shown (default: the first clip id, sorted)")
     p.add_argument("--dag", metavar="NAME", help="DAG whose stage order the report follows (default: run.dag)")
     p.add_argument("--screenshot", action="store_true",
                    help="also open the page in headless Chromium: fail on console errors or broken images, "
                         "write screenshot.png")
-    p.set_defaults(func=cmd_report)

@@ -1,7 +1,8 @@
 """``motionpipe train t2mgpt-vq | t2mgpt-codes | t2mgpt-gpt | umcvae | dsag``: trainers on shard folders.
 
-Registered by the lead through :func:`register` (argparse subparsers). Heavy imports happen in the
-commands; errors (``ValueError``) print ``motionpipe: error: ...`` and exit with status 2.
+Registered by the command table of ``stages.cli`` (``*_arguments``, ``cmd_*``; :func:`register` adds
+its entry to a parser built elsewhere). Heavy imports happen in the commands; errors
+(``ValueError``) print ``motionpipe: error: ...`` and exit with status 2.
 Distributed: launch the same command with ``torchrun --nproc-per-node N -m pipeline train ...``.
 """
 
@@ -102,19 +103,21 @@ def _common(q: argparse.ArgumentParser) -> None:
 
 
 def register(sub: Any) -> None:
-    """Add ``train t2mgpt-vq|t2mgpt-codes|t2mgpt-gpt|umcvae|dsag`` to the ``motionpipe`` parser."""
-    p = sub.add_parser("train", help="train models on shard folders (T2M-GPT VQ-VAE, codes, GPT; UM-CVAE; DSAG)")
-    ts = p.add_subparsers(dest="train_command", required=True, metavar="MODEL")
+    """Add ``train t2mgpt-vq|t2mgpt-codes|t2mgpt-gpt|umcvae|dsag`` (its entry of the ``stages.cli`` table) to ``sub``."""
+    from stages.cli import add_command
 
-    q = ts.add_parser("t2mgpt-vq", help="train the T2M-GPT VQ-VAE on an hml263 shard folder")
+    add_command(sub, "train")
+
+
+def vq_arguments(q: argparse.ArgumentParser) -> None:
     _common(q)
     q.add_argument("--aux-dims", choices=["ric", "velocity", "none"],
                    help="auxiliary loss dims: ric = 4:67 (the reference's 'velocity' loss, default), "
                         "velocity = 193:259")
     q.add_argument("--workers", type=int, default=0, metavar="N", help="DataLoader workers (default 0)")
-    q.set_defaults(func=cmd_vq)
 
-    q = ts.add_parser("t2mgpt-codes", help="tokenise an hml263 shard folder into a code shard folder")
+
+def codes_arguments(q: argparse.ArgumentParser) -> None:
     q.add_argument("--vq", required=True, metavar="CKPT", help="a t2mgpt-vq checkpoint (last.pt / best.pt)")
     q.add_argument("--shards", required=True, metavar="HML263_DIR")
     q.add_argument("--out", required=True, metavar="CODES_DIR")
@@ -122,9 +125,9 @@ def register(sub: Any) -> None:
     q.add_argument("--min-length", type=int, default=1, metavar="T",
                    help="skip clips with fewer feature frames (the reference: 40)")
     q.add_argument("--max-length", type=int, metavar="T", help="skip longer clips (the reference: 199)")
-    q.set_defaults(func=cmd_codes)
 
-    q = ts.add_parser("t2mgpt-gpt", help="train the T2M-GPT transformer on a code shard folder")
+
+def gpt_arguments(q: argparse.ArgumentParser) -> None:
     _common(q)
     q.add_argument("--text-encoder", choices=TEXT_ENCODERS, default="hashing",
                    help="caption features: hashing (built in), clip (local weights), minilm (local folder)")
@@ -132,15 +135,14 @@ def register(sub: Any) -> None:
                    help="clip: the weights file (e.g. ViT-B-32.pt); minilm: the model folder")
     q.add_argument("--pkeep", type=float, metavar="P", help="probability of keeping an input code (-1: drawn "
                                                             "per batch; default: the preset's, 0.5)")
-    q.set_defaults(func=cmd_gpt)
 
-    q = ts.add_parser("umcvae", help="train UM-CVAE on an actor_* shard folder (ACTOR representation)")
+
+def umcvae_arguments(q: argparse.ArgumentParser) -> None:
     _common(q)
     q.add_argument("--lambda-kl", type=float, default=1e-5, help="KL weight (1e-5 HumanAct12, 1e-6 UESTC/BABEL)")
-    q.set_defaults(func=cmd_action_model)
 
-    q = ts.add_parser("dsag", help="train DSAG on a dsag / dsag_ha12 shard folder")
+
+def dsag_arguments(q: argparse.ArgumentParser) -> None:
     _common(q)
     q.add_argument("--kl", choices=["constant", "cyclic"], default="constant",
                    help="KL weight: constant as released (default) or cyclically annealed as the paper says")
-    q.set_defaults(func=cmd_action_model)

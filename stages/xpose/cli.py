@@ -119,11 +119,13 @@ def cmd_refine_fingers(args: argparse.Namespace) -> int:
 
 
 def register(sub: Any) -> None:
-    """Add ``xpose smooth``, ``xpose refine-fingers`` and ``xpose extract-frames`` to the ``motionpipe`` parser."""
-    p = sub.add_parser("xpose", help="ExPose refinement steps on single files: smooth, refine-fingers, extract-frames")
-    xs = p.add_subparsers(dest="xpose_command", required=True, metavar="COMMAND")
+    """Add ``xpose smooth|refine-fingers|extract-frames`` (its entry of the ``stages.cli`` table) to ``sub``."""
+    from stages.cli import add_command
 
-    q = xs.add_parser("smooth", help="smooth (N, T, 52, 3, 3) rotation matrices over time")
+    add_command(sub, "xpose")
+
+
+def smooth_arguments(q: argparse.ArgumentParser) -> None:
     q.add_argument("input", metavar="IN.npy")
     q.add_argument("-o", "--output", required=True, metavar="OUT.npy")
     q.add_argument("--mode", choices=SMOOTH_MODES, default="closed",
@@ -138,9 +140,9 @@ def register(sub: Any) -> None:
                    help="fidelity: data weight mu (default 1: same kernel variance as paper mode)")
     q.add_argument("--no-orthonormalise", action="store_true",
                    help="keep the smoothed, non-orthonormal matrices (paper/closed/fidelity)")
-    q.set_defaults(func=cmd_smooth)
 
-    q = xs.add_parser("refine-fingers", help="single-axis refinement of the 30 hand joints 22..51")
+
+def refine_fingers_arguments(q: argparse.ArgumentParser) -> None:
     q.add_argument("input", metavar="IN.npy", help="(N, T, 52, 3, 3) smoothed rotation matrices")
     q.add_argument("-o", "--output", required=True, metavar="OUT.npy")
     q.add_argument("--mode", choices=FINGER_MODES, default="closed",
@@ -155,8 +157,3 @@ def register(sub: Any) -> None:
     q.add_argument("--lengths", metavar="L.npy", help="(N,) valid frame counts; default: all frames valid")
     q.add_argument("--axes-out", metavar="AXES.npy",
                    help="write the median axes: (30, 3) for one pool, (B, 30, 3) for B > 1 batches")
-    q.set_defaults(func=cmd_refine_fingers)
-
-    from stages.xpose.frames import register_extract
-
-    register_extract(xs)

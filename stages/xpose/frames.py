@@ -9,7 +9,8 @@
 * ``extract_sample``: one NTU sample -> ``out/<sample>/<sample>_<id>.png`` + ``boxes.json``
   (canonical JSON), skipped when ``boxes.json`` already records the same inputs and settings.
 * ``extract_image_folder``: HumanAct12 (PHSPD view-2) frame folders, natural numeric order.
-* ``expose_command`` / ``register_extract``: the ExPose demo call and the ``extract-frames`` CLI.
+* ``expose_command`` / ``extract_frames_arguments``, ``cmd_extract_frames``: the ExPose demo call and the
+  ``extract-frames`` CLI.
 
 NTU RGB video and skeleton are both 30 fps and correspond 1:1 by frame index (sources.md §1.2);
 frames are extracted for ids below both lengths, and counts differing by more than
@@ -504,8 +505,13 @@ def cmd_extract_frames(args) -> int:
 
 
 def register_extract(sub: Any) -> None:
-    """Add ``extract-frames`` to an argparse sub-parsers object (the lead hooks it under ``motionpipe xpose``)."""
-    p = sub.add_parser("extract-frames", help="extract every N-th video frame (and Kinect crop boxes) for ExPose")
+    """Add ``extract-frames`` (its entry of the ``stages.cli`` table, under ``motionpipe xpose``) to ``sub``."""
+    from stages.cli import add_command
+
+    add_command(sub, "xpose", "extract-frames")
+
+
+def extract_frames_arguments(p: Any) -> None:
     p.add_argument("--videos", metavar="DIR", help="NTU RGB videos (<sample>_rgb.avi), searched recursively")
     p.add_argument("--skeletons", metavar="DIR", help="NTU .skeleton files, searched recursively")
     p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/<sample>/<sample>_<id:05d>.png")
@@ -516,4 +522,3 @@ def register_extract(sub: Any) -> None:
     p.add_argument("--fmt", choices=sorted(_FORMATS), default="png",
                    help="png (lossless, default) or jpg (quality 95: ~5x smaller, much faster to write)")
     p.add_argument("--jobs", type=int, default=1, help="samples extracted in parallel processes (default 1)")
-    p.set_defaults(func=cmd_extract_frames)
