@@ -85,8 +85,8 @@ def test_synth_scale_writes_the_chosen_files_and_the_missing_list(tmp_path):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--scale", "0.01"], "release-shaped data exists for ntu, humanact12, uestc, h36m, amass, babel, humanml3d, "
-                          "expose so far"),
+    (["--scale", "0.01"], "release-shaped data exists for humanact12, uestc, ntu, amass, babel, humanml3d, h36m, "
+                          "expose so far"),  # the datasets' order (stages/datasets, their seed slots)
     (["--scale", "0.01", "--sources", "ntu", "xpose"], "asked for xpose"),
     (["--scale", "0", "--sources", "ntu"], "--scale must be in (0, 1]"),
     (["--scale", "1.5", "--sources", "ntu"], "--scale must be in (0, 1]"),
