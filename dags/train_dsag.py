@@ -17,7 +17,7 @@ from pipeline import Dag, Input
 from stages import action_train_stages as ats
 from stages.declare import declare
 from stages.evaluation.eval_stages import declare_eval, declare_recognizer
-from stages.train_stages import CHECKPOINT
+from schemas.training import CHECKPOINT
 
 
 def _trainer(name: str, view: str):

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.kinematics import topological_order
+from stages.geometry.kinematics import topological_order
 
 __all__ = [
     "Skeleton", "JointMapping", "SKELETONS", "MAPPINGS", "get_skeleton", "get_mapping",

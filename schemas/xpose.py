@@ -1,14 +1,18 @@
 """Record schemas of the Xpose refinement (stages/xpose_stages.py; docs/xpose.md).
 
-Rotations are (T, 2, 52, 3, 3) float32 on ``dsag52`` in the Kinect camera frame; person axis 1 is
-in Kinect body order after pairing; ``valid`` (T, 2) marks real frames of present persons.
+``expose_sample``: one sample's ExPose fits as ``stages.readers.expose.ExposeSample.to_record``
+writes them (F frames, 2 person slots, 52 ``dsag52`` rotations in the ExPose camera frame, 10
+betas); the ``*_expose*`` stages' output, and what ``ExposeSample.from_record`` checks.
+
+The other rotations are (T, 2, 52, 3, 3) float32 on ``dsag52`` in the Kinect camera frame; person
+axis 1 is in Kinect body order after pairing; ``valid`` (T, 2) marks real frames of present persons.
 """
 
-from pipeline import Array, Json, Schema
+from pipeline.schema import Array, Json, Schema
 
 EXPOSE_SAMPLE = Schema(name="expose_sample", version="1", fields={
     "frame_ids": Array("int64", ("F",)), "rotations": Array("float32", ("F", 2, 52, 3, 3)),
-    "present": Array("bool", ("F", 2)), "betas": Array("float32", ("F", 2, None)),
+    "present": Array("bool", ("F", 2)), "betas": Array("float32", ("F", 2, 10)),
     "center_px": Array("float32", ("F", 2, 2)), "transl": Array("float32", ("F", 2, 3)),
     "joints_cam": Array("float32", ("F", 2, 3)), "meta": Json()})
 

@@ -20,15 +20,12 @@ import functools
 from dataclasses import dataclass, field
 from typing import Literal
 
-from pipeline import Input, Json, Schema, notice, stage
+from pipeline import Input, notice, stage
 from pipeline.sources import SourceFile
+from schemas.babel import BABEL_ANNOTATION, BABEL_INDEX, BABEL_SEQUENCE, LABEL_INDEX
+from schemas.body_models import BODY_MODELS
 from schemas.clip import CLIP_SCHEMA, ClipRecord
 
-BODY_MODELS = Schema(name="body_model_files", version="1", body=Json())
-BABEL_SEQUENCE = Schema(name="babel_sequence", version="1", body=Json())
-BABEL_INDEX = Schema(name="babel_index", version="1", body=Json())
-BABEL_ANNOTATION = Schema(name="babel_annotation", version="1", body=Json())  # {sequences, segments} of a clip
-LABEL_INDEX = Schema(name="label_index", version="1", body=Json())
 AMASS_NUM_BETAS = 10  # shape coefficients the SMPL+H / SMPL-X models take (smplx: 10 for AMASS's 16-beta files)
 
 @stage(name="amass_body_models", version="1", inputs={"files": Input("body_models")}, output=BODY_MODELS,

@@ -865,7 +865,7 @@ def default_rest_offsets(skeleton: str = "smpl24", stature: float = DEFAULT_STAT
     ``offsets[j]`` is joint j's rest position minus its parent's (the tree of
     ``schemas.skeletons``); the root's offset is its rest position, the pelvis above the floor
     point (0, 0, 0), so that identity-rotation forward kinematics stands the skeleton on the floor
-    (the convention of ``schemas.kinematics``). Axes as in SMPL: y up, +z forward (the way the
+    (the convention of ``stages.geometry.kinematics``). Axes as in SMPL: y up, +z forward (the way the
     body faces), +x to the body's left; T-pose (arms horizontal along +-x, legs straight down,
     hands flat and palm down).
 

@@ -17,15 +17,10 @@ from typing import Literal
 
 import numpy as np
 
-from pipeline import Array, Input, Json, Schema, notice, stage
+from pipeline import Input, notice, stage
 from pipeline.stage import GLOBAL_UNIT
 from schemas.clip import ClipRecord
-
-FEATURES = Schema(name="hml263", version="1",
-                  fields={"features": Array("float32", ("T", 263)), "joints": Array("float32", ("T", 22, 3)),
-                          "meta": Json()})
-STATS = Schema(name="hml263_stats", version="1",
-               fields={"mean": Array("float32", (263,)), "std": Array("float32", (263,)), "meta": Json()})
+from schemas.humanml3d import FEATURES, STATS
 
 # humanml3d_t2mgpt.md §4.1: the groups whose std the shipped Std.npy replaces by their average.
 STD_GROUPS = ((0, 1), (1, 3), (3, 4), (4, 67), (67, 193), (193, 259), (259, 263))

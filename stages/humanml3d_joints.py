@@ -21,13 +21,10 @@ from typing import Literal
 
 import numpy as np
 
-from pipeline import Input, Json, Schema, stage
+from pipeline import Input, stage
 from pipeline.sources import SourceFile
 from schemas.clip import CLIP_SCHEMA, ClipRecord
-
-INDEX_ROW = Schema(name="hml_index_row", version="1", body=Json())
-ROWS_BY_SOURCE = Schema(name="hml_rows_by_source", version="1", body=Json())
-SPLITS = Schema(name="hml_splits", version="1", body=Json())
+from schemas.humanml3d import CAPTIONS, INDEX_ROW, ROWS_BY_SOURCE, SPLITS
 
 
 def _notes(record: ClipRecord, *more: str) -> list[str]:
@@ -228,7 +225,7 @@ def humanml3d_joints(clip: dict, texts: SourceFile | None, original_texts: dict 
 
 @stage(name="hml_texts_of_original", version="1", inputs={"mirror": Input("hml_mirror"),
                                                            "texts": Input("hml_texts", optional=True)},
-       output=Schema(name="hml_captions", version="1", body=Json()), expand=True)
+       output=CAPTIONS, expand=True)
 def hml_texts_of_original(mirror: dict, texts: SourceFile | None, clip_id: str) -> dict:
     """The captions of an original clip, offered to its ``M`` copy under the ``M`` id."""
     from stages.readers.humanml3d import parse_text_file, to_captions

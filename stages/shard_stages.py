@@ -22,11 +22,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline import Array, Input, Json, Schema
+from pipeline import Input
 from stages.shards.views import View
 from stages.declare import declare
-
-SHARD = Schema(name="shard", version="1", fields={"data": Array("uint8", (None,)), "index": Json()})
+from schemas.shards import SHARD, sample_schema as _sample_schema, shard_set_schema as _shard_set_schema
 
 
 @dataclass(frozen=True)
@@ -58,18 +57,6 @@ def shard_groups(clip_ids: list[str], params: ShardParams, sizes: dict[str, int]
         if shard:
             groups[f"{split}/shard-{index:05d}"] = shard
     return groups
-
-
-def _sample_schema(view: View) -> Schema:
-    fields: dict[str, Any] = {name: Array(dtype, tuple(shape)) for name, (dtype, shape) in view.tensors.items()}
-    fields["meta"] = Json()
-    return Schema(name=f"{view.name}_sample", version=view.version, fields=fields)
-
-
-def _shard_set_schema(view: View) -> Schema:
-    fields: dict[str, Any] = {"manifest": Json()}
-    fields.update({name: Array("float32", (None,)) for name in view.stats})
-    return Schema(name=f"{view.name}_shard_set", version=view.version, fields=fields)
 
 
 def view_stages(module: str, view: View) -> list:

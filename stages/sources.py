@@ -10,11 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from pipeline import Input, Json, Schema, stage
+from pipeline import Input, stage
 from pipeline.sources import SourceFile
+from schemas.body_models import BODY_MODEL
 from schemas.clip import CLIP_SCHEMA
-
-BODY_MODEL = Schema(name="body_model_choice", version="1", body=Json())
 
 RELEASE = "release"  # the one clip id of single-file releases (their files join on it)
 

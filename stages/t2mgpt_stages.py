@@ -14,12 +14,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline import Array, Json, Schema
-from stages.train_stages import CHECKPOINT, record_to_state, train_on_view
+from schemas.training import CHECKPOINT, TOKENS
+from stages.train_stages import record_to_state, train_on_view
 
 __all__ = ["CHECKPOINT", "TOKENS", "record_to_state"]
-
-TOKENS = Schema(name="t2mgpt_tokens", version="1", fields={"codes": Array("int64", (None,)), "meta": Json()})
 
 
 @dataclass(frozen=True)

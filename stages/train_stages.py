@@ -11,11 +11,6 @@ from typing import Any
 
 import numpy as np
 
-from pipeline import Array, Json, Schema
-
-CHECKPOINT = Schema(name="model_checkpoint", version="1",
-                    fields={"weights": Array("uint8", (None,)), "meta": Json()})
-
 
 def materialise(shards: Any, shard_set: dict, folder: Path) -> Path:
     """Write a view's shard outputs as a shard folder (what the trainers read)."""

@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 from synthetic_body_model import write_synthetic_model
 
 from schemas.clip import FRAMES
-from schemas.kinematics import bone_lengths, forward_kinematics
-from schemas.rotations import axis_angle_to_matrix
+from stages.geometry.kinematics import bone_lengths, forward_kinematics
+from stages.geometry.rotations import axis_angle_to_matrix
 from schemas.skeletons import SMPL_24, SMPLH_52, SMPLX_55, get_skeleton
 from stages.body_models import (BodyModelConfig, default_rest_joints, default_rest_offsets, joints_from_pose,
                                 load_body_model, rest_joints)

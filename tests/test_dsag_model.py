@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from schemas.kinematics import forward_kinematics, offsets_from_joints
-from schemas.rotations import Rot6D, SixDConvention, axis_angle_to_matrix
+from stages.geometry.kinematics import forward_kinematics, offsets_from_joints
+from stages.geometry.rotations import Rot6D, SixDConvention, axis_angle_to_matrix
 from schemas.skeletons import get_skeleton
 from stages.models import dsag as M
 from stages.training import dsag as TD
@@ -172,7 +172,7 @@ def test_6d_boundary_conversion_and_fk():
     assert np.allclose(inter, R[..., :, :2].reshape(5, 52, 6), atol=1e-6)
     assert not np.allclose(inter, rows.data, atol=1e-3)
     assert M.from_model_rot6d(inter).convention is SixDConvention.INTERLEAVED_COLUMNS
-    from schemas.rotations import UntaggedSixDError
+    from stages.geometry.rotations import UntaggedSixDError
 
     with pytest.raises(UntaggedSixDError):
         M.to_model_rot6d(inter)

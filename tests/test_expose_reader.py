@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pipeline.codec import decode, encode
-from schemas.rotations import axis_angle_to_matrix
+from stages.geometry.rotations import axis_angle_to_matrix
 from stages.readers import expose as ex
 from stages.synth.expose_writer import params_arrays, write_detection, write_dsag_h5
 
@@ -217,6 +217,18 @@ def test_record_round_trip_through_the_engine_codec(tmp_path):
     bad["present"] = bad["present"][:1]
     with pytest.raises(Exception, match="present"):
         ex.ExposeSample.from_record(bad)
+
+
+def test_the_stages_schema_is_the_readers():
+    """One ``expose_sample`` schema: the ``*_expose*`` stages declare the one ``from_record`` checks,
+    and its shapes are the reader's constants (10 betas, not any count)."""
+    from schemas.xpose import EXPOSE_SAMPLE
+    from stages import xpose_stages
+
+    assert ex.EXPOSE_SAMPLE is EXPOSE_SAMPLE is xpose_stages.EXPOSE_SAMPLE
+    assert (EXPOSE_SAMPLE.name, EXPOSE_SAMPLE.version) == ("expose_sample", "1")
+    assert EXPOSE_SAMPLE.fields["betas"].shape == ("F", ex.MAX_PERSONS, ex.NUM_BETAS)
+    assert EXPOSE_SAMPLE.fields["rotations"].shape == ("F", ex.MAX_PERSONS, ex.NUM_JOINTS, 3, 3)
 
 
 # -- h5 -------------------------------------------------------------------------------------------------

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from schemas.kinematics import bone_lengths
+from stages.geometry.kinematics import bone_lengths
 from stages.readers import h36m
 from stages.readers.errors import ReaderError
 from stages.readers.h36m import (H36MFormatError, correct_fk, local_pose, martinez_fkl,

@@ -1,4 +1,4 @@
-"""Tests for schemas.rotations: round trips, 6D conventions, Gram-Schmidt, shapes, dtypes, lazy torch."""
+"""Tests for stages.geometry.rotations: round trips, 6D conventions, Gram-Schmidt, shapes, dtypes, lazy torch."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from schemas.rotations import (
+from stages.geometry.rotations import (
     Rot6D,
     SixDConvention,
     UntaggedSixDError,
@@ -521,7 +521,7 @@ def test_xyzw_wxyz_round_trip():
 def test_import_does_not_import_torch():
     code = (
         "import sys\n"
-        "import schemas.rotations as r\n"
+        "import stages.geometry.rotations as r\n"
         "assert 'torch' not in sys.modules, 'torch imported at module import'\n"
         "assert 'kornia' not in sys.modules, 'kornia imported at module import'\n"
         "r.Rot6D.from_matrix(r.orthonormalise([[1., 0, 0], [0, 1, 0], [0, 0, 1]]), r.SixDConvention.ROWS).to_matrix()\n"

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from schemas.kinematics import (
+from stages.geometry.kinematics import (
     bone_lengths,
     forward_kinematics,
     offsets_from_joints,

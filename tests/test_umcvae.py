@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import torch
 
-from schemas.kinematics import forward_kinematics
-from schemas.rotations import Rot6D, SixDConvention, UntaggedSixDError, axis_angle_to_matrix
+from stages.geometry.kinematics import forward_kinematics
+from stages.geometry.rotations import Rot6D, SixDConvention, UntaggedSixDError, axis_angle_to_matrix
 from stages.models.umcvae import (PAPER_GATING, PAPER_TRAINABLE, PAPER_TRAINABLE_UESTC, actor_joints,
                                   build_umcvae, default_skeleton, from_actor_output, parameter_counts,
                                   released_state_dict, rot6d_rows_to_matrix, to_actor_input)

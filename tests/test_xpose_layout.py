@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from schemas.rotations import axis_angle_to_matrix
+from stages.geometry.rotations import axis_angle_to_matrix
 from stages.body_models import default_rest_joints
 from stages.xpose import layout, selection
 

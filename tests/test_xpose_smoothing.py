@@ -129,7 +129,7 @@ def test_no_padding_bleed(mode):
 
 
 def test_orthonormal_after_projection_and_nearest_rotation_equals_svd():
-    from schemas.rotations import orthonormalise
+    from stages.geometry.rotations import orthonormalise
 
     out = sm.smooth(noisy_rotations(3, 20, seed=8, sigma=0.3), mode="closed").rotmats.astype(np.float64)
     gram = np.swapaxes(out, -1, -2) @ out
@@ -225,7 +225,7 @@ def test_input_errors():
 def test_released_one_clip_at_a_time_with_the_batch_size_equals_the_whole_batch():
     """What the pipeline's per-clip stage does: each clip's persons smoothed with the batch's N."""
     rng = np.random.default_rng(5)
-    from schemas.rotations import axis_angle_to_matrix
+    from stages.geometry.rotations import axis_angle_to_matrix
 
     R = axis_angle_to_matrix(rng.normal(scale=0.2, size=(50, 20, 52, 3))).astype(np.float32)
     whole = sm.smooth(R, mode="released").rotmats

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from schemas.rotations import matrix_to_axis_angle
+from stages.geometry.rotations import matrix_to_axis_angle
 from stages.readers import expose as ex
 from stages.readers.ntu import parse_ntu_name, read_ntu
 from stages.synth.expose_writer import COLOR_CAMERA, VIDEO_SCALE

@@ -117,9 +117,9 @@ def declare_eval(module: str, name: str, model_stage: str, recognizer_stage: str
 def declare_recognizer(module: str, name: str, view: str):
     """The declared recognizer-training stage on a view's shards (``recognizer_training``)."""
     from pipeline import Input
+    from schemas.training import CHECKPOINT
     from stages.declare import declare
     from stages.evaluation import recognizer_training as rt
-    from stages.train_stages import CHECKPOINT
 
     return declare(module, rt.train_recognizer_stage, name, version="1",
                    inputs={"shards": Input(f"{view}_shards"), "shard_set": Input(f"{view}_shard_set")},

@@ -154,7 +154,7 @@ def extract_features(model, clips: list[np.ndarray], batch_size: int = 64, seed:
 # -- checkpoint records --------------------------------------------------------------------------
 
 def recognizer_to_record(model, meta: dict[str, Any]) -> dict:
-    """A CHECKPOINT record (``stages.train_stages``): the weights as npz bytes, ``meta`` plus the
+    """A CHECKPOINT record (``schemas.training``): the weights as npz bytes, ``meta`` plus the
     model configuration and ``kind = "recognizer"``."""
     from stages.train_stages import state_to_record
 

@@ -197,8 +197,8 @@ def declare_t2m_stages(module: str) -> list:
     """``t2m_evaluator``, ``eval_t2mgpt_vq``, ``eval_t2mgpt`` declared for a DAG module (bind them)."""
     from pipeline import Input
     from schemas.evaluation import EVAL_METRICS
+    from schemas.training import CHECKPOINT
     from stages.declare import declare
-    from stages.train_stages import CHECKPOINT
 
     view = {"shards": Input("hml263_shards"), "shard_set": Input("hml263_shard_set")}
     return [

@@ -385,16 +385,16 @@ def log_normal_mixture(z, m, v):
 # -- 6D at the model boundary, torch FK -----------------------------------------------------------------
 
 def to_model_rot6d(rot6d) -> np.ndarray:
-    """A tagged :class:`~schemas.rotations.Rot6D` in any convention -> the model's interleaved-column
+    """A tagged :class:`~stages.geometry.rotations.Rot6D` in any convention -> the model's interleaved-column
     array (float32). A bare array is refused (``UntaggedSixDError``)."""
-    from schemas.rotations import SixDConvention, require_rot6d
+    from stages.geometry.rotations import SixDConvention, require_rot6d
 
     return require_rot6d(rot6d).convert(SixDConvention.INTERLEAVED_COLUMNS).data.astype(np.float32)
 
 
 def from_model_rot6d(data) -> "object":
     """A model output array (..., 6) -> ``Rot6D`` tagged ``INTERLEAVED_COLUMNS``."""
-    from schemas.rotations import Rot6D, SixDConvention
+    from stages.geometry.rotations import Rot6D, SixDConvention
 
     return Rot6D(np.asarray(data), SixDConvention.INTERLEAVED_COLUMNS)
 
@@ -415,10 +415,10 @@ def rot6d_to_matrix_torch(d):
 def fk_torch(rotations, rest_joints, parents):
     """Joint positions (..., J, 3) from local rotations (..., J, 3, 3) and a rest skeleton given as
     joint positions (..., J, 3) (DSAG's ``mean_pose``; broadcast). Same convention as
-    :func:`schemas.kinematics.forward_kinematics` with ``offsets_from_joints``; no root translation."""
+    :func:`stages.geometry.kinematics.forward_kinematics` with ``offsets_from_joints``; no root translation."""
     import torch
 
-    from schemas.kinematics import topological_order
+    from stages.geometry.kinematics import topological_order
 
     order = topological_order(parents)
     shape = torch.broadcast_shapes(rotations.shape[:-3], rest_joints.shape[:-2])

@@ -319,7 +319,7 @@ def to_actor_input(rot6d, translation) -> np.ndarray:
     """(J + 1, 6, T) float32 model input of tagged rotations ``rot6d`` (a :class:`Rot6D` (T, J, 6),
     any convention: converted to ROWS) and ``translation`` (T, 3) (the extra row (x, y, z, 0, 0, 0)).
     A bare array raises ``UntaggedSixDError``."""
-    from schemas.rotations import SixDConvention, require_rot6d
+    from stages.geometry.rotations import SixDConvention, require_rot6d
 
     rows = require_rot6d(rot6d).convert(SixDConvention.ROWS).data
     trans = np.asarray(translation, np.float64)
@@ -332,7 +332,7 @@ def to_actor_input(rot6d, translation) -> np.ndarray:
 
 def from_actor_output(x: np.ndarray):
     """``(Rot6D (T, J, 6) in ROWS, translation (T, 3))`` of one model output (J + 1, 6, T)."""
-    from schemas.rotations import Rot6D, SixDConvention
+    from stages.geometry.rotations import Rot6D, SixDConvention
 
     x = np.asarray(x)
     if x.ndim != 3 or x.shape[1] != 6:

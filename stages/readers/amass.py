@@ -37,8 +37,8 @@ import numpy as np
 
 from pipeline.digest import file_sha256
 from schemas.clip import ClipRecord
-from schemas.kinematics import forward_kinematics
-from schemas.rotations import axis_angle_to_matrix
+from stages.geometry.kinematics import forward_kinematics
+from stages.geometry.rotations import axis_angle_to_matrix
 from schemas.skeletons import get_skeleton
 from stages.readers.errors import ReaderError
 

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.schema import Array, Json, Schema
+from schemas.xpose import EXPOSE_SAMPLE
 from stages.readers.errors import ReaderError
 
 SKELETON = "dsag52"
@@ -96,15 +96,7 @@ class ExposeDuplicateError(ExposeError):
     """The same frame (or detection) occurs twice in one sample."""
 
 
-# -- the per-sample record --------------------------------------------------------------------------
-EXPOSE_SCHEMA = Schema(
-    name="expose_sample", version="1",
-    fields={"frame_ids": Array("int64", ("F",)), "rotations": Array("float32", ("F", MAX_PERSONS, NUM_JOINTS, 3, 3)),
-            "present": Array("bool", ("F", MAX_PERSONS)), "betas": Array("float32", ("F", MAX_PERSONS, NUM_BETAS)),
-            "center_px": Array("float32", ("F", MAX_PERSONS, 2)), "transl": Array("float32", ("F", MAX_PERSONS, 3)),
-            "joints_cam": Array("float32", ("F", MAX_PERSONS, 3)), "meta": Json()})
-
-
+# -- the per-sample record (schema ``schemas.xpose.EXPOSE_SAMPLE``) --------------------------------
 @dataclass
 class ExposeSample:
     """One sample's ExPose fits: F frames (sorted, unique ids), 2 person slots, NaN where unknown."""
@@ -126,17 +118,17 @@ class ExposeSample:
         return int(self.frame_ids.shape[0])
 
     def to_record(self) -> dict[str, Any]:
-        """Arrays plus one ``meta`` JSON dict (``EXPOSE_SCHEMA``)."""
+        """Arrays plus one ``meta`` JSON dict (``schemas.xpose.EXPOSE_SAMPLE``)."""
         return {"frame_ids": self.frame_ids, "rotations": self.rotations, "present": self.present,
                 "betas": self.betas, "center_px": self.center_px, "transl": self.transl,
                 "joints_cam": self.joints_cam,
                 "meta": {"sample": self.sample, "source_files": list(self.source_files), "layout": self.layout,
                          "notes": list(self.notes), "skeleton": SKELETON, "frame": FRAME,
-                         "schema": [EXPOSE_SCHEMA.name, EXPOSE_SCHEMA.version]}}
+                         "schema": [EXPOSE_SAMPLE.name, EXPOSE_SAMPLE.version]}}
 
     @classmethod
     def from_record(cls, record: dict[str, Any]) -> "ExposeSample":
-        EXPOSE_SCHEMA.validate(record)
+        EXPOSE_SAMPLE.validate(record)
         meta = record["meta"]
         return cls(sample=meta["sample"], frame_ids=record["frame_ids"], rotations=record["rotations"],
                    present=record["present"], betas=record["betas"], center_px=record["center_px"],
@@ -264,7 +256,7 @@ def _pose_matrices(arr: np.ndarray, joints: int, where: str, key: str) -> tuple[
         raise ExposeValueError(f"{where}: key {key!r} joint {int(np.argmax(bad))} is not finite (NaN pose)")
     if kind == "matrix":
         return a.reshape(joints, 3, 3), kind
-    from schemas.rotations import axis_angle_to_matrix
+    from stages.geometry.rotations import axis_angle_to_matrix
 
     return axis_angle_to_matrix(a.reshape(joints, 3)), kind
 

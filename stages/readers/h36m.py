@@ -39,8 +39,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from schemas.clip import ClipRecord
-from schemas.kinematics import forward_kinematics
-from schemas.rotations import axis_angle_to_matrix
+from stages.geometry.kinematics import forward_kinematics
+from stages.geometry.rotations import axis_angle_to_matrix
 from schemas.skeletons import H36M_32
 from stages.readers.errors import ReaderError
 
@@ -294,7 +294,7 @@ def martinez_fkl(expmap) -> np.ndarray:
 
 
 def _local_rotations(joint_expmap: np.ndarray) -> np.ndarray:
-    """Column-convention local rotations (..., 32, 3, 3) for ``schemas.kinematics``.
+    """Column-convention local rotations (..., 32, 3, 3) for ``stages.geometry.kinematics``.
 
     The data's exp maps act on row vectors (v -> v exp(w)); as column vectors that is
     exp(w)^T = exp(-w).

@@ -31,7 +31,7 @@ import numpy as np
 
 from pipeline.digest import file_sha256
 from schemas.clip import ClipRecord
-from schemas.rotations import axis_angle_to_matrix
+from stages.geometry.rotations import axis_angle_to_matrix
 from stages.readers.errors import ReaderError
 from stages.readers.safe_pickle import load_array, load_pickle
 

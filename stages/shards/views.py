@@ -61,7 +61,7 @@ def actor_sample(humanact12: dict | None, uestc: dict | None) -> tuple[str, dict
     PyTorch3D convention), axis-angle ``poses`` (T, 72), root translation relative to frame 0,
     joints, and the action label ``y``."""
     from schemas.clip import ClipRecord
-    from schemas.rotations import SixDConvention, matrix_to_axis_angle, matrix_to_rot6d
+    from stages.geometry.rotations import SixDConvention, matrix_to_axis_angle, matrix_to_rot6d
 
     record = ClipRecord.from_record(humanact12 if humanact12 is not None else uestc)
     R = record.rotations[0].astype(np.float64)  # (T, 24, 3, 3)
@@ -99,7 +99,7 @@ def actor_babel_sample(segment: dict) -> tuple[str, dict, dict] | None:
     SMPL's two hand joints (22, 23) [I], resampled to 30 fps by a whole-frame step, translation from
     frame 0 in the AMASS z-up world, label ``y`` = the segment's BABEL class id."""
     from schemas.clip import ClipRecord
-    from schemas.rotations import SixDConvention, matrix_to_axis_angle, matrix_to_rot6d
+    from stages.geometry.rotations import SixDConvention, matrix_to_axis_angle, matrix_to_rot6d
 
     record = ClipRecord.from_record(segment)
     label = next((lab for lab in record.labels if lab["space"].startswith("babel")), None)

@@ -184,7 +184,7 @@ def amass_poses_from_motion(axis_angle: np.ndarray, pelvis: np.ndarray, layout: 
     1-21 are copied, SMPL-24's two hand joints dropped, fingers get a small curl (and SMPL-X a
     slight jaw opening, eyes still). ``trans`` is the pelvis position, as if the template pelvis
     sat at the model origin (the default skeleton's convention)."""
-    from schemas.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+    from stages.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
     frames = axis_angle.shape[0]
     root = matrix_to_axis_angle(Z_UP_FROM_CANONICAL @ axis_angle_to_matrix(axis_angle[:, 0]))

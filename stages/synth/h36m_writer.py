@@ -132,7 +132,7 @@ def _arm(swing: np.ndarray) -> np.ndarray:
     """Right upper-arm exp maps: after the collar (rest +y turned to -x, slightly down) the arm
     hangs down and a little out, swung forward by ``swing`` rad. The files' exp maps act on row
     vectors, so w = -(the column-convention rotation vector)."""
-    from schemas.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+    from stages.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
     down = axis_angle_to_matrix(np.array([0.0, 0.0, _ARM_DOWN]))
     swing_m = axis_angle_to_matrix(np.stack([swing, 0 * swing, 0 * swing], -1))

@@ -132,8 +132,8 @@ GENERATORS = {"walk": _walk, "arm_raise": _arm_raise, "jump": _jump, "throw": _t
 
 def generate(action: str, frames: int, fps: float = 30.0, seed: int = 0, stature: float = 1.7) -> Motion:
     """A clip of ``action`` (one of ``ACTIONS``): rotations, root and SMPL-24 joints."""
-    from schemas.kinematics import forward_kinematics
-    from schemas.rotations import axis_angle_to_matrix
+    from stages.geometry.kinematics import forward_kinematics
+    from stages.geometry.rotations import axis_angle_to_matrix
     from schemas.skeletons import SMPL_24
     from stages.body_models import default_rest_offsets
 
@@ -200,8 +200,8 @@ def _long_bank(action: str, seed: int) -> Motion:
     curves (as :func:`generate` draws them: base pose, action, tremor) joined end to end, the
     root's ground position carried on and the first 0.5 s of each segment eased in from the
     previous end pose; one stature and a single forward-kinematics pass for the whole clip."""
-    from schemas.kinematics import forward_kinematics
-    from schemas.rotations import axis_angle_to_matrix
+    from stages.geometry.kinematics import forward_kinematics
+    from stages.geometry.rotations import axis_angle_to_matrix
     from schemas.skeletons import SMPL_24
     from stages.body_models import default_rest_offsets
 

@@ -76,7 +76,7 @@ def _rot_y(angle: float) -> np.ndarray:
 
 
 def _noisy_rotation(R: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
-    from schemas.rotations import axis_angle_to_matrix
+    from stages.geometry.rotations import axis_angle_to_matrix
 
     return axis_angle_to_matrix(rng.normal(scale=sigma, size=R.shape[:-2] + (3,))) @ R
 
@@ -84,7 +84,7 @@ def _noisy_rotation(R: np.ndarray, sigma: float, rng: np.random.Generator) -> np
 def _person_tracks(m: mo.Motion, yaw: float, frames_e: np.ndarray, rng: np.random.Generator,
                    fps: float = KINECT_FPS) -> dict[str, np.ndarray]:
     """Kinect joints, clean and noisy ExPose tensors of every person of ``m`` (P persons, E frames)."""
-    from schemas.rotations import axis_angle_to_matrix
+    from stages.geometry.rotations import axis_angle_to_matrix
     from stages.readers.expose import KINECT_TO_EXPOSE
     from stages.synth.expose_writer import COLOR_CAMERA
     from stages.synth.ntu_dataset import smpl_to_kinect25

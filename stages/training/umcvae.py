@@ -101,7 +101,7 @@ class ActorClips:
         return len(self.ds)
 
     def _x(self, sample: dict) -> np.ndarray:
-        from schemas.rotations import Rot6D, SixDConvention
+        from stages.geometry.rotations import Rot6D, SixDConvention
         from stages.models.umcvae import to_actor_input
 
         rot = sample["rot6d"].numpy()
@@ -360,7 +360,7 @@ def sample_umcvae(checkpoint_path: str | os.PathLike, action: int, *, interpolat
     by forward kinematics on the default SMPL-24 rest skeleton (translation row added)."""
     import torch
 
-    from schemas.kinematics import forward_kinematics
+    from stages.geometry.kinematics import forward_kinematics
     from stages.models.umcvae import default_skeleton, from_actor_output
 
     ckpt = load_umcvae_checkpoint(checkpoint_path)

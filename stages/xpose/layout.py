@@ -48,7 +48,7 @@ def rest_skeletons(betas: np.ndarray, present: np.ndarray, model: Any = None) ->
 
 def offsets(rest: np.ndarray) -> np.ndarray:
     """(P, 52, 3) rest joints -> bone offsets on the dsag52 tree."""
-    from schemas.kinematics import offsets_from_joints
+    from stages.geometry.kinematics import offsets_from_joints
     from schemas.skeletons import get_skeleton
 
     return offsets_from_joints(rest, get_skeleton("dsag52").parents)
@@ -63,7 +63,7 @@ def expose_root_to_kinect(rotations: np.ndarray) -> np.ndarray:
 
 def local_joints(rotations: np.ndarray, rest: np.ndarray) -> np.ndarray:
     """DSAG's ``x``: FK positions (T, P, 52, 3) with the root at the rest pelvis, no translation."""
-    from schemas.kinematics import forward_kinematics
+    from stages.geometry.kinematics import forward_kinematics
     from schemas.skeletons import get_skeleton
 
     off = offsets(rest)  # (P, 52, 3) broadcast over T
@@ -77,7 +77,7 @@ def dsag_arrays(rotations: np.ndarray, valid: np.ndarray, rest: np.ndarray, root
     ``rot6d`` (T,2,52,6) interleaved columns, ``mean_pose`` (2,52,3), ``root`` (T,2,1,3),
     ``root_residual`` (T,6) = [person 1, person 2 - person 1], ``wrists`` (T,12) = x joints 21, 20
     of both persons, ``length_code`` (T,1), ``mask`` (T,2)."""
-    from schemas.rotations import SixDConvention, matrix_to_rot6d
+    from stages.geometry.rotations import SixDConvention, matrix_to_rot6d
     from stages.xpose.selection import length_code
 
     T = rotations.shape[0]
@@ -97,7 +97,7 @@ def actor_arrays(rotations: np.ndarray, valid: np.ndarray, rest: np.ndarray, roo
                  n_real: int, person: int = 0) -> dict[str, np.ndarray]:
     """ACTOR layout of one person (§3.1, §4): ``poses`` (n, 52*3) axis-angle, ``joints3D`` (n, 52, 3)
     with the translation relative to frame 0, real frames only."""
-    from schemas.rotations import matrix_to_axis_angle
+    from stages.geometry.rotations import matrix_to_axis_angle
 
     R = rotations[:n_real, person].astype(np.float64)
     aa = matrix_to_axis_angle(R).reshape(n_real, -1)

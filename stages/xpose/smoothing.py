@@ -390,14 +390,14 @@ class SmoothResult:
 
 def nearest_rotation(M, *, chunk: int = 8192) -> np.ndarray:
     """Nearest rotation (Frobenius) to each ``(..., 3, 3)`` matrix, float64: the SVD projection
-    ``U diag(1, 1, det(U V^T)) V^T`` (``schemas.rotations.orthonormalise``).
+    ``U diag(1, 1, det(U V^T)) V^T`` (``stages.geometry.rotations.orthonormalise``).
 
     For ``det M > 0`` that is the orthogonal polar factor, computed here by the determinant-scaled
     Newton iteration ``X <- (X / z + z X^-T) / 2``, ``z = det(X)^(1/3)`` (quadratic convergence; about
     6 iterations to machine precision for smoothed rotations, ~6x faster than a batched 3x3 SVD).
     Matrices with ``det <= 0`` or that fail to converge go through the SVD instead.
     """
-    from schemas.rotations import orthonormalise
+    from stages.geometry.rotations import orthonormalise
 
     M = np.asarray(M, dtype=np.float64)
     flat = M.reshape(-1, 9)
