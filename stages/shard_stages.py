@@ -22,10 +22,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline import Array, Input, Json, Schema, family
+from pipeline import Input, family
+from schemas.shards import SHARD, sample_schema, shard_set_schema
 from stages.shards.views import View
-
-SHARD = Schema(name="shard", version="1", fields={"data": Array("uint8", (None,)), "index": Json()})
 
 
 @dataclass(frozen=True)
@@ -59,18 +58,6 @@ def shard_groups(clip_ids: list[str], params: ShardParams, sizes: dict[str, int]
     return groups
 
 
-def _sample_schema(view: View) -> Schema:
-    fields: dict[str, Any] = {name: Array(dtype, tuple(shape)) for name, (dtype, shape) in view.tensors.items()}
-    fields["meta"] = Json()
-    return Schema(name=f"{view.name}_sample", version=view.version, fields=fields)
-
-
-def _shard_set_schema(view: View) -> Schema:
-    fields: dict[str, Any] = {"manifest": Json()}
-    fields.update({name: Array("float32", (None,)) for name in view.stats})
-    return Schema(name=f"{view.name}_shard_set", version=view.version, fields=fields)
-
-
 def _sample_inputs(view: View) -> dict[str, Input]:
     return {p: Input(s, optional=p in view.optional) for p, s in view.inputs.items()}
 
@@ -81,7 +68,7 @@ def _shard_set_inputs(view: View) -> dict[str, Input]:
     return ports
 
 
-@family(version=lambda view: view.version, inputs=_sample_inputs, output=_sample_schema, expand=True)
+@family(version=lambda view: view.version, inputs=_sample_inputs, output=sample_schema, expand=True)
 def view_samples(clip_id: str, *, view: View, **ports: Any) -> dict:
     """The view's sample of one clip under ``<split>/<clip id>``, or nothing (the view leaves it out)."""
     built = view.build(**ports)
@@ -110,7 +97,7 @@ def view_shards(samples: Any, params: ShardParams, group_id: str, *, view: View)
     return {"data": np.frombuffer(data, np.uint8).copy(), "index": index}
 
 
-@family(version="1", inputs=_shard_set_inputs, output=_shard_set_schema, granularity="global")
+@family(version="1", inputs=_shard_set_inputs, output=shard_set_schema, granularity="global")
 def view_shard_set(*, view: View, **ports: Any) -> dict:
     """The shard list with sha256 and counts, the view's descriptor and its statistics."""
     shard_outputs = ports.pop("shards")

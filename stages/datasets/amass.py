@@ -10,11 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pipeline import Input, Json, Schema, Source, SourceFile, notice, stage
+from pipeline import Input, Source, SourceFile, notice, stage
+from schemas.body_models import BODY_MODELS
 from schemas.clip import CLIP_SCHEMA
 from stages.datasets import Dataset, Reader, Synth
 
-BODY_MODELS = Schema(name="body_model_files", version="1", body=Json())
 AMASS_NUM_BETAS = 10  # shape coefficients the SMPL+H / SMPL-X models take (smplx: 10 for AMASS's 16-beta files)
 
 

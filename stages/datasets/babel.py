@@ -15,14 +15,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from pipeline import Input, Json, Schema, Source, SourceFile, stage
+from pipeline import Input, Source, SourceFile, stage
+from schemas.babel import BABEL_ANNOTATION, BABEL_INDEX, BABEL_SEQUENCE, LABEL_INDEX
 from schemas.clip import CLIP_SCHEMA, ClipRecord
 from stages.datasets import Dataset, Synth, release_id
 
-BABEL_SEQUENCE = Schema(name="babel_sequence", version="1", body=Json())
-BABEL_INDEX = Schema(name="babel_index", version="1", body=Json())
-BABEL_ANNOTATION = Schema(name="babel_annotation", version="1", body=Json())  # {sequences, segments} of a clip
-LABEL_INDEX = Schema(name="label_index", version="1", body=Json())
 
 
 @dataclass(frozen=True)

@@ -7,10 +7,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from pipeline import Input, Json, Schema, Source, family
+from pipeline import Input, Source, family
+from schemas.body_models import BODY_MODEL
 from stages.datasets import Dataset
-
-BODY_MODEL = Schema(name="body_model_choice", version="1", body=Json())
 
 
 @dataclass(frozen=True)
