@@ -13,7 +13,8 @@ from typing import Any, Literal
 import numpy as np
 
 from pipeline import family, notice
-from stages.train_stages import CHECKPOINT, train_on_view
+from schemas.training import CHECKPOINT
+from stages.train_stages import train_on_view
 
 
 def _untrained(shard_set: dict, kind: str) -> dict | None:

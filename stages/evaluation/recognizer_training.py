@@ -17,7 +17,7 @@ from typing import Any, Literal
 import numpy as np
 
 from pipeline import family
-from stages.train_stages import CHECKPOINT
+from schemas.training import CHECKPOINT
 
 
 @dataclass(frozen=True)

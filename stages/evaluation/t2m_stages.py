@@ -23,8 +23,8 @@ import numpy as np
 
 from pipeline import Input, stage
 from schemas.evaluation import EVAL_METRICS
+from schemas.training import CHECKPOINT
 from stages.evaluation.t2m_protocol import ProtocolParams
-from stages.train_stages import CHECKPOINT
 
 HML263_PORTS = {"shards": Input("hml263_shards"), "shard_set": Input("hml263_shard_set")}
 
