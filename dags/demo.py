@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from pipeline import Dag, Source
-from stages import demo
+from stages.steps import demo
 
 dag = Dag(
     "demo",

@@ -10,10 +10,10 @@ from pathlib import Path
 from dags import views
 from dags.ntu_xpose import xpose_body_model
 from pipeline import Dag, Input
-from stages import xpose_stages as xs
+from stages.steps import xpose as xs
 from stages.datasets import body_models, expose, humanact12
 from stages.datasets.catalogue import sources_of
-from stages.shard_stages import view_stages
+from stages.steps.shards import view_stages
 
 ha12_xpose_sequence = xs.humanact12_sequence.instance(
     "ha12_xpose_sequence", inputs={"expose": Input("ha12_expose_npz"), "joints": Input("humanact12_clip", optional=True),

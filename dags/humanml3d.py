@@ -9,10 +9,10 @@ export hml3d --out DIR`` writes the HumanML3D folder layout from these outputs.
 
 from dags import views
 from pipeline import Dag
-from stages import humanml3d_features as feat
+from stages.steps import humanml3d_features as feat
 from stages.datasets import amass, body_models, humanact12, humanml3d
 from stages.datasets.catalogue import sources_of
-from stages.shard_stages import view_stages
+from stages.steps.shards import view_stages
 
 DATASETS = [amass.DATASET, humanact12.DATASET, body_models.DATASET, humanml3d.DATASET]
 _shards = view_stages(views.HML263)

@@ -13,10 +13,10 @@ from typing import Literal
 
 from dags import views
 from pipeline import Dag, Input
-from stages import xpose_stages as xs
+from stages.steps import xpose as xs
 from stages.datasets import body_models, expose, ntu
 from stages.datasets.catalogue import sources_of
-from stages.shard_stages import view_stages
+from stages.steps.shards import view_stages
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ from dags import views
 from pipeline import Dag
 from stages.datasets import amass, babel, body_models, h36m, humanact12, humanml3d, ntu, uestc
 from stages.datasets.catalogue import example_paths, sources_of, stages_of
-from stages.preview_stages import preview_stages
-from stages.shard_stages import view_stages
+from stages.steps.previews import preview_stages
+from stages.steps.shards import view_stages
 
 DATASETS = [ntu.DATASET, humanact12.DATASET, uestc.DATASET, body_models.DATASET, amass.DATASET, babel.DATASET,
             h36m.DATASET, humanml3d.DATASET]
@@ -20,7 +20,7 @@ DATASETS = [ntu.DATASET, humanact12.DATASET, uestc.DATASET, body_models.DATASET,
 _shards = [st for view in (views.ACTOR, views.ACTOR_HUMANACT12, views.ACTOR_UESTC, views.ACTOR_BABEL)
            for st in view_stages(view)]
 
-# Skeleton previews, one per action class (stages/preview_stages.py; docs/previews.md).
+# Skeleton previews, one per action class (stages/steps/previews.py; docs/previews.md).
 _previews = [st for name, clips in (("preview_humanact12", "humanact12_clip"), ("preview_ntu", "ntu_clip"),
                                     ("preview_uestc", "uestc_clips"), ("preview_babel", "babel_segments"))
              for st in preview_stages(name, clips)]

@@ -1,5 +1,5 @@
 """DSAG trained from our shards: the ``dsag`` (NTU-Xpose) and ``dsag_ha12`` (HumanAct12-Xpose)
-views -> ``dsag_ntu`` / ``dsag_humanact12`` (stages/action_train_stages.py; docs/training.md).
+views -> ``dsag_ntu`` / ``dsag_humanact12`` (stages/steps/action_training.py; docs/training.md).
 
 ``[params.dsag_ntu]`` / ``[params.dsag_humanact12]``: preset, max_steps, batch_size, seed, kl
 (constant as released, or cyclic as the paper says).
@@ -7,15 +7,15 @@ views -> ``dsag_ntu`` / ``dsag_humanact12`` (stages/action_train_stages.py; docs
 Evaluation: ``recognizer_ntu`` (on ``dsag``) / ``recognizer_ha12`` (on ``dsag_ha12``) train the GRU
 feature extractor on the real shards, and ``eval_dsag_ntu`` / ``eval_dsag_humanact12`` run the action
 protocol (20 seeds for a paper-preset model, 3 for tiny, unless ``seeds`` is set;
-``stages/evaluation/eval_stages.py``; ``[params.eval_dsag_*]``, ``[params.recognizer_*]``).
+``stages/steps/action_evaluation.py``; ``[params.eval_dsag_*]``, ``[params.recognizer_*]``).
 """
 
 import dataclasses
 
 from dags import humanact12_xpose, ntu_xpose
 from pipeline import Dag
-from stages import action_train_stages as ats
-from stages.evaluation.eval_stages import action_eval, recognizer, view_ports
+from stages.steps import action_training as ats
+from stages.steps.action_evaluation import action_eval, recognizer, view_ports
 
 dsag_ntu = ats.train_dsag_stage.instance("dsag_ntu", inputs=view_ports("dsag"))
 dsag_humanact12 = ats.train_dsag_stage.instance("dsag_humanact12", inputs=view_ports("dsag_ha12"))

@@ -1,11 +1,11 @@
 """T2M-GPT trained from our shards: the humanml3d DAG's ``hml263`` view -> VQ-VAE -> per-clip codes ->
-the ``t2m_codes`` shard view -> GPT (stages/t2mgpt_stages.py; docs/training.md).
+the ``t2m_codes`` shard view -> GPT (stages/steps/t2mgpt.py; docs/training.md).
 
 ``[params.t2mgpt_vq]`` / ``[params.t2mgpt_gpt]``: preset (tiny | paper), max_steps, batch_size, seed
 (and pkeep, text_encoder for the GPT). ``motionpipe sample t2mgpt --text ...`` generates from the
 trained checkpoints.
 
-Evaluation (stages/evaluation/t2m_stages.py): ``t2m_evaluator`` trains our text–motion evaluator on
+Evaluation (stages/steps/t2m_evaluation.py): ``t2m_evaluator`` trains our text–motion evaluator on
 the hml263 train split; ``eval_t2mgpt_vq`` (VQ-VAE reconstruction: FID, MPJPE mm) and ``eval_t2mgpt``
 (R-precision, matching score, FID, diversity, multimodality; 20 repetitions) run T2M-GPT's protocol
 on the test split (``[params.t2m_evaluator]``, ``[params.eval_t2mgpt_vq]``, ``[params.eval_t2mgpt]``).
@@ -14,9 +14,9 @@ on the test split (``[params.t2m_evaluator]``, ``[params.eval_t2mgpt_vq]``, ``[p
 from dags import humanml3d
 from dags.views import T2M_CODES
 from pipeline import Dag
-from stages import t2mgpt_stages as t2m
-from stages.evaluation import t2m_stages as t2m_eval
-from stages.shard_stages import view_stages
+from stages.steps import t2mgpt as t2m
+from stages.steps import t2m_evaluation as t2m_eval
+from stages.steps.shards import view_stages
 
 dag = Dag("train_t2mgpt", sources=list(humanml3d.dag.sources.values()),
           stages=[*humanml3d.dag.stages, t2m.train_vq_stage, t2m.tokens_stage, *view_stages(T2M_CODES),

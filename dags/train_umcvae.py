@@ -1,6 +1,6 @@
 """UM-CVAE trained from our shards: the sources DAG's ``actor_humanact12``, ``actor_uestc`` and
 ``actor_babel`` views -> ``umcvae_humanact12`` / ``umcvae_uestc`` / ``umcvae_babel``
-(stages/action_train_stages.py; docs/training.md). BABEL-60: ``[params.babel_segments] subset =
+(stages/steps/action_training.py; docs/training.md). BABEL-60: ``[params.babel_segments] subset =
 "babel60"``.
 
 ``[params.umcvae_*]``: preset, max_steps, batch_size, seed, lambda_kl (1e-5 HumanAct12, 1e-6 UESTC
@@ -9,13 +9,13 @@ and BABEL, as the seed papers).
 Evaluation: ``recognizer_humanact12`` / ``recognizer_uestc`` / ``recognizer_babel`` train the GRU
 feature extractor on each view's real shards, and ``eval_umcvae_<dataset>`` runs the action protocol
 (20 seeds for a paper-preset model, 3 for tiny, unless ``seeds`` is set) on the trained model
-(``stages/evaluation/eval_stages.py``; ``[params.eval_umcvae_*]``, ``[params.recognizer_*]``).
+(``stages/steps/action_evaluation.py``; ``[params.eval_umcvae_*]``, ``[params.recognizer_*]``).
 """
 
 from dags import sources
 from pipeline import Dag
-from stages import action_train_stages as ats
-from stages.evaluation.eval_stages import action_eval, recognizer, view_ports
+from stages.steps import action_training as ats
+from stages.steps.action_evaluation import action_eval, recognizer, view_ports
 
 umcvae_humanact12 = ats.train_umcvae_stage.instance("umcvae_humanact12", inputs=view_ports("actor_humanact12"))
 umcvae_uestc = ats.train_umcvae_stage.instance("umcvae_uestc", inputs=view_ports("actor_uestc"))

@@ -50,7 +50,7 @@ DSAG_HA12 = v.View(name="dsag_ha12", version="1", description="HumanAct12-Xpose 
                    inputs={"dsag": "ha12_xpose_dsag"}, build=v.dsag_sample, tensors=_DSAG_TENSORS)
 
 def _code_sample(tokens):
-    from stages.t2mgpt_stages import code_sample
+    from stages.steps.t2mgpt import code_sample
 
     return code_sample(tokens)
 

@@ -1,4 +1,4 @@
-"""Schema of the evaluation stages' outputs (``stages/evaluation/eval_stages.py``).
+"""Schema of the evaluation stages' outputs (``stages/steps/action_evaluation.py``).
 
 ``metrics``: the metrics JSON (model, dataset, evaluator, protocol, metrics, length_analysis; or
 ``skipped`` with the reason); ``length_plot_png``: the length-analysis plot (empty when skipped).

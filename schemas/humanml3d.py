@@ -1,4 +1,4 @@
-"""Schemas of the HumanML3D stages (``stages.datasets.humanml3d``, ``stages.humanml3d_features``).
+"""Schemas of the HumanML3D stages (``stages.datasets.humanml3d``, ``stages.steps.humanml3d_features``).
 
 * ``hml_index_row``, ``hml_rows_by_source``, ``hml_splits``, ``hml_captions``: JSON tables of the
   joint rebuild (index rows, source clip -> rows, clip -> split, an original clip's captions);

@@ -1,4 +1,4 @@
-"""Skeleton previews, one per class (``stages.preview_stages``; docs/previews.md).
+"""Skeleton previews, one per class (``stages.steps.previews``; docs/previews.md).
 
 * ``gif``       (N,) uint8: the animated GIF's bytes
 * ``sheet_png`` (N,) uint8: a contact sheet of evenly spaced frames, PNG bytes

@@ -1,4 +1,4 @@
-"""Schemas of the shard stages (``stages.shard_stages``; docs/shards.md).
+"""Schemas of the shard stages (``stages.steps.shards``; docs/shards.md).
 
 ``shard``: one tar shard's bytes and its offset index. A view ``v`` (``stages.shards.views.View``)
 gets two schemas of its own, named and versioned after it: ``v_sample`` (the view's tensors plus

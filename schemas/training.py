@@ -1,4 +1,4 @@
-"""Schemas of the training stages (``stages.train_stages``, ``stages.t2mgpt_stages``; docs/training.md).
+"""Schemas of the training stages (``stages.training.records``, ``stages.steps.t2mgpt``; docs/training.md).
 
 ``model_checkpoint``: the state dict as deterministic ``np.savez`` bytes plus JSON ``meta``;
 ``t2mgpt_tokens``: one clip's VQ codes (int64) plus ``meta``.

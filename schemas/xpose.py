@@ -1,4 +1,4 @@
-"""Record schemas of the Xpose refinement (stages/xpose_stages.py; docs/xpose.md).
+"""Record schemas of the Xpose refinement (stages/steps/xpose.py; docs/xpose.md).
 
 ``expose_sample``: one sample's ExPose fits as ``stages.readers.expose.ExposeSample.to_record``
 writes them (F frames, 2 person slots, 52 ``dsag52`` rotations in the ExPose camera frame, 10

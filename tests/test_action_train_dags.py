@@ -57,7 +57,7 @@ max_steps = 10
 
 
 def test_train_umcvae_dag_keeps_the_film_bank_and_samples(tmp_path: Path):
-    from stages.train_stages import record_extras
+    from stages.training.records import record_extras
 
     mp("synth", "--out", str(tmp_path / "raw"), "--sources", "humanact12", "uestc", "--clips", "8", "--seed", "2")
     (tmp_path / "pipeline.toml").write_text(UMCVAE_TOML)

@@ -65,7 +65,7 @@ def test_a_source_that_names_nothing_lists_the_valid_values(ws, tmp_path):
 
 
 def test_views_and_splits_that_cannot_be_written_name_the_ones_that_can(ws, tmp_path):
-    from stages.hml3d_commands import export_views
+    from stages.cli.humanml3d import export_views
 
     assert export_views("actor-pkl") == ["actor", "actor_babel", "actor_humanact12", "actor_uestc"]
     for view in ("hml263", "dsag", "no_such_view"):
@@ -83,7 +83,7 @@ def test_views_and_splits_that_cannot_be_written_name_the_ones_that_can(ws, tmp_
 
 
 def test_help_suggests_values_that_work(ws, tmp_path):
-    from stages.hml3d_commands import export_views
+    from stages.cli.humanml3d import export_views
 
     text = " ".join(mp("export", "--help").stdout.split())
     assert "humanact12_actor or uestc" in text and "(e.g. humanact12)" not in text

@@ -17,7 +17,7 @@ from schemas.clip import FRAMES
 from stages.geometry.kinematics import bone_lengths, forward_kinematics
 from stages.geometry.rotations import axis_angle_to_matrix
 from schemas.skeletons import SMPL_24, SMPLH_52, SMPLX_55, get_skeleton
-from stages.body_models import (BodyModelConfig, default_rest_joints, default_rest_offsets, joints_from_pose,
+from stages.body.models import (BodyModelConfig, default_rest_joints, default_rest_offsets, joints_from_pose,
                                 load_body_model, rest_joints)
 from stages.readers.amass import (AmassFormatError, NoMotionData, normalise_fps, peek_amass, read_amass_npz,
                                   split_poses)

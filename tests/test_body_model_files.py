@@ -19,7 +19,7 @@ from synthetic_body_model import (
     write_synthetic_model,
 )
 
-from stages.body_models import (
+from stages.body.models import (
     BodyModelConfig,
     BodyModelError,
     joints_from_pose,

@@ -1,4 +1,4 @@
-"""stages.body_models: the smplx loader on tiny synthetic model files, and the default skeleton."""
+"""stages.body.models: the smplx loader on tiny synthetic model files, and the default skeleton."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from synthetic_body_model import PARENTS, write_synthetic_model
 
-from stages.body_models import (
+from stages.body.models import (
     DEFAULT_REST_PROVENANCE,
     SMPL24_JOINT_NAMES,
     SMPL24_PARENTS,

@@ -35,7 +35,7 @@ def test_every_entry_is_registered_with_its_help_and_function(monkeypatch):
         assert parser.format_help().startswith(f"usage: {parser.prog} ")
         if isinstance(entry, table.Command):
             module = __import__(entry.module, fromlist=["_"])
-            assert parser.get_default("func") is getattr(module, entry.run)
+            assert parser.get_default("func").__wrapped__ is getattr(module, entry.run)  # user errors as one line
         else:
             assert set(_subparsers(parser).choices) == {c.name for c in entry.commands}
 
@@ -74,7 +74,7 @@ def test_building_the_parser_imports_no_command_module_and_nothing_heavy():
              "pipeline.cli.build_parser()\n"
              "print(sorted(m for m in sys.modules if m.split('.')[0] in "
              "('numpy', 'torch', 'jax', 'cv2', 'rich', 'schemas', 'dags') or "
-             "(m.startswith('stages.') and m not in ('stages.cli', 'stages.commands'))))")
+             "(m.startswith('stages.') and m not in ('stages.cli', 'stages.cli.datasets'))))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=REPO)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"

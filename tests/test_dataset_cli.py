@@ -94,7 +94,7 @@ def test_sources_dag_quarantines_a_malformed_file_and_keeps_the_rest(synth, tmp_
 
 def test_mapping_stage_keeps_the_tree_prefix_and_its_rotations():
     from schemas.clip import ClipRecord
-    from stages.mapping import map_clip
+    from stages.body.mapping import map_clip
 
     rng = np.random.default_rng(0)
     rec = ClipRecord("c", "humanact12", 20.0, "smpl24", rng.normal(size=(1, 5, 24, 3)).astype(np.float32),
@@ -133,7 +133,7 @@ def test_body_model_from_the_toml_drives_the_actor_joints(synth, tmp_path):
 
     from synthetic_body_model import write_synthetic_model
 
-    from stages.body_models import BodyModelConfig, joints_from_pose, load_body_model
+    from stages.body.models import BodyModelConfig, joints_from_pose, load_body_model
     from stages.readers.humanact12 import HumanAct12Poses
 
     ws = tmp_path / "ws"

@@ -86,7 +86,7 @@ def test_a_duplicate_source_name_across_datasets_is_refused():
 
 
 def test_the_old_synth_name_xpose_still_works_for_one_release_and_says_so(capsys):
-    from stages.commands import _synth_sources
+    from stages.cli.datasets import _synth_sources
 
     assert _synth_sources(["ntu", "xpose"]) == ["ntu", "expose"]
     assert "synth --sources xpose is now expose" in capsys.readouterr().err

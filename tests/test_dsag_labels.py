@@ -186,7 +186,7 @@ def test_sample_dsag_takes_the_label_space_id_and_samples_that_class(ntu, tmp_pa
     label space comes from the checkpoint or, for a stage's record, from the view's samples."""
     import argparse
 
-    from stages.action_sample import _dsag_label_space
+    from stages.cli.action_sample import _dsag_label_space
     from stages.training.checkpoint import save_checkpoint
     from stages.training.dsag import load_dsag_checkpoint, sample_dsag
 

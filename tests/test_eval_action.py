@@ -144,9 +144,9 @@ def test_eval_stage_records_every_metric_and_setting(umcvae_ws: Path):
 
 def test_eval_stage_skips_placeholders_with_a_notice(umcvae_ws: Path, capsys):
     from pipeline import Notice
-    from stages.evaluation.eval_stages import ActionEvalParams, evaluate_stage
+    from stages.steps.action_evaluation import ActionEvalParams, evaluate_stage
 
-    from stages.action_train_stages import _untrained
+    from stages.steps.action_training import untrained
 
     ws = Workspace.open(umcvae_ws)
     assert dict(ws.read_outputs("eval_umcvae_babel")) == {}  # BABEL is not configured: nothing to do
@@ -155,7 +155,7 @@ def test_eval_stage_skips_placeholders_with_a_notice(umcvae_ws: Path, capsys):
     test_only = {"*": {"manifest": {"samples": {"test": 3}, "dataset": {"view": "actor_babel"}}}}
     with warnings.catch_warnings(record=True):  # a view with no training split: a placeholder
         warnings.simplefilter("always")
-        placeholder = {"*": _untrained(test_only, "recognizer")}
+        placeholder = {"*": untrained(test_only, "recognizer")}
     shard_set = {"*": ws.read_outputs("actor_humanact12_shard_set")["*"]}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -169,7 +169,7 @@ def test_eval_stage_skips_placeholders_with_a_notice(umcvae_ws: Path, capsys):
 
 def test_eval_stage_rebuild_gives_identical_bytes(umcvae_ws: Path):
     from pipeline.codec import encode
-    from stages.evaluation.eval_stages import ActionEvalParams, evaluate_stage
+    from stages.steps.action_evaluation import ActionEvalParams, evaluate_stage
 
     ws = Workspace.open(umcvae_ws)
     inputs = {"shards": dict(ws.read_outputs("actor_humanact12_shards").items()),
@@ -223,7 +223,7 @@ def test_unknown_protocol_settings_are_refused_up_front(tmp_path: Path):
 
 def test_eval_stage_skips_a_split_of_one_clip(umcvae_ws: Path, monkeypatch):
     from stages.evaluation import action_protocol
-    from stages.evaluation.eval_stages import ActionEvalParams, evaluate_stage
+    from stages.steps.action_evaluation import ActionEvalParams, evaluate_stage
 
     real_read = action_protocol.read_real
 

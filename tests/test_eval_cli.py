@@ -54,7 +54,7 @@ def test_eval_writes_every_setting_and_identical_bytes(ws: Path, tmp_path: Path,
 
 
 def test_eval_from_files_gives_the_workspace_numbers(ws: Path, tmp_path: Path):
-    from stages.action_sample import checkpoint_from_record
+    from stages.training.records import checkpoint_from_record
 
     record = Workspace.open(ws).read_outputs("umcvae_humanact12")["*"]
     ckpt = checkpoint_from_record(record, tmp_path / "model.pt")
@@ -81,7 +81,7 @@ def test_eval_errors_name_the_stage_and_what_to_run(ws: Path, tmp_path: Path, ca
     assert "'recognizer_missing'" in capsys.readouterr().err
     assert _eval(ws, "umcvae_humanact12", "--dataset", "dsag", "--evaluator", "recognizer_humanact12", "-o", out) == 2
     assert "dsag_shard" in capsys.readouterr().err
-    from stages.action_sample import checkpoint_from_record
+    from stages.training.records import checkpoint_from_record
 
     ckpt = checkpoint_from_record(Workspace.open(ws).read_outputs("umcvae_humanact12")["*"], tmp_path / "m.pt")
     assert main(["eval", str(ckpt), "-o", out]) == 2

@@ -8,8 +8,8 @@ import torch
 
 from stages.evaluation.recognition import (MotionRecognizer, extract_features, record_to_recognizer,
                                            recognizer_digest, recognizer_input, recognizer_to_record)
-from stages.evaluation.recognizer_training import (RecognizerParams, sample_joints, train_recognizer,
-                                                   train_recognizer_stage)
+from stages.evaluation.recognizer_training import RecognizerParams, sample_joints, train_recognizer
+from stages.steps.recognizers import train_recognizer_stage
 
 J = 6
 

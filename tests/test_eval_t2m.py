@@ -14,6 +14,7 @@ from conftest import motionpipe as mp
 from pipeline.cli import main as cli_main
 from pipeline.workspace import Workspace
 from stages.evaluation import metrics
+from stages.evaluation.t2m_evaluator import crop_window
 from stages.evaluation import t2m_evaluator as E
 from stages.evaluation import t2m_protocol as tp
 from stages.shards.format import encode_sample, write_shard, write_shard_set
@@ -114,7 +115,7 @@ def test_items_follow_the_reference_rules(tmp_path):
     seg = items[keys.index("c00#1")]
     assert seg.motion.shape[0] == 44 and seg.captions[0][1] == ["then/ADV", "stop/VERB"]
     rng = np.random.default_rng(0)
-    crops = {tp.crop_window(50, rng)[1] for _ in range(200)}
+    crops = {crop_window(50, rng)[1] for _ in range(200)}
     assert crops == {44, 48}  # (T // 4) * 4 or one unit fewer
     with pytest.raises(ValueError, match="no split 'val'"):
         tp.load_items(tmp_path / "hml", "val")
@@ -253,7 +254,7 @@ def test_motionpipe_eval_on_the_workspace_stage_matches_the_stage(built, tmp_pat
 
 def test_eval_stage_on_too_small_a_test_split_says_so(built):
     from pipeline.stage import Notice
-    from stages.evaluation.t2m_stages import T2MEvalParams, eval_vq_stage
+    from stages.steps.t2m_evaluation import T2MEvalParams, eval_vq_stage
 
     w = Workspace.open(built)
     inputs = (dict(w.read_outputs("hml263_shards").items()), {"*": w.read_outputs("hml263_shard_set")["*"]},

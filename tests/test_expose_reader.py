@@ -223,7 +223,7 @@ def test_the_stages_schema_is_the_readers():
     """One ``expose_sample`` schema: the ``*_expose*`` stages declare the one ``from_record`` checks,
     and its shapes are the reader's constants (10 betas, not any count)."""
     from schemas.xpose import EXPOSE_SAMPLE
-    from stages import xpose_stages
+    from stages.steps import xpose as xpose_stages
 
     assert ex.EXPOSE_SAMPLE is EXPOSE_SAMPLE is xpose_stages.EXPOSE_SAMPLE
     assert (EXPOSE_SAMPLE.name, EXPOSE_SAMPLE.version) == ("expose_sample", "1")

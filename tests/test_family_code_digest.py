@@ -12,7 +12,7 @@ def test_trainer_digest_leaves_out_the_dag_module_and_its_eval_stages():
     from dags import train_umcvae
 
     files = stage_code_digest(train_umcvae.umcvae_humanact12).files
-    assert "stages/action_train_stages.py" in files
+    assert "stages/steps/action_training.py" in files
     assert "dags/train_umcvae.py" not in files
     assert not any(f.startswith("stages/evaluation/") for f in files)
 
@@ -21,14 +21,14 @@ def test_eval_stage_digest_covers_the_evaluation_code():
     from dags import train_umcvae
 
     files = stage_code_digest(train_umcvae.eval_umcvae_humanact12).files
-    assert "stages/evaluation/eval_stages.py" in files
+    assert "stages/steps/action_evaluation.py" in files
 
 
 def test_a_views_build_function_in_a_dag_module_is_covered():
     from dags import train_t2mgpt
 
     files = stage_code_digest(train_t2mgpt.dag.stage_map["t2m_codes_samples"]).files
-    assert "dags/views.py" in files and "stages/shard_stages.py" in files
+    assert "dags/views.py" in files and "stages/steps/shards.py" in files
 
 
 @dataclass(frozen=True)

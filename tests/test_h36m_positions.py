@@ -17,7 +17,7 @@ import pytest
 
 from schemas.clip import FRAMES
 from schemas.skeletons import get_skeleton
-from stages.mapping import map_clip
+from stages.body.mapping import map_clip
 from stages.readers import h36m_positions as hp
 from stages.readers.errors import ReaderError
 from stages.readers.h36m import ACTIONS, parse_expmap_text, read_h36m_expmap

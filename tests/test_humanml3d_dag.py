@@ -61,7 +61,7 @@ def test_features_for_every_clip_and_its_mirror(built, raw):
 
 
 def test_statistics_are_float64_over_sorted_clips_with_group_averaged_std(built):
-    from stages.humanml3d_features import FEAT_BIAS_GROUPS, STD_GROUPS
+    from stages.steps.humanml3d_features import FEAT_BIAS_GROUPS, STD_GROUPS
 
     ws = Workspace.open(built)
     features = ws.read_outputs("hml_features")
@@ -83,7 +83,7 @@ def test_statistics_are_float64_over_sorted_clips_with_group_averaged_std(built)
 
 
 def test_mean_std_merge_equals_one_pass_numpy():
-    from stages.humanml3d_features import mean_std
+    from stages.steps.humanml3d_features import mean_std
 
     rng = np.random.default_rng(3)
     parts = [(f"c{i}", rng.normal(size=(n, 263)).astype(np.float32)) for i, n in enumerate((5, 40, 1, 17))]

@@ -20,12 +20,12 @@ from stages.preview.camera import fit_camera, to_canonical
 from stages.preview.render import PALETTE, hand_mask, render_frames
 from stages.preview.writers import (contact_sheet, encode_animation, png_bytes, sheet_indices, write_exr, write_mp4,
                                     write_png)
-from stages.preview_stages import PreviewParams, class_groups, class_key, parse_size, render_preview
+from stages.steps.previews import PreviewParams, class_groups, class_key, parse_size, render_preview
 
 
 def rest_joints(skeleton: str = "smpl24") -> np.ndarray:
     """(J, 3) rest positions (y up, feet near 0) from the default offsets."""
-    from stages.body_models import default_rest_offsets
+    from stages.body.models import default_rest_offsets
 
     offsets, parents = default_rest_offsets(skeleton), get_skeleton(skeleton).parents
     pos = np.zeros_like(offsets)
@@ -241,7 +241,7 @@ def test_render_preview_record_meta():
 DAG = '''"""Test DAG: HumanAct12 raw clips and their previews."""
 from pipeline import Dag, Source
 from stages.datasets import humanact12 as s
-from stages.preview_stages import preview_stages
+from stages.steps.previews import preview_stages
 
 _previews = preview_stages("preview_ha", "humanact12_clip")
 dag = Dag("preview_test", sources=[Source("humanact12", pattern="*.npy")], stages=[s.humanact12_clip, *_previews])

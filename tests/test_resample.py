@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stages.resample import resample_linear, resample_times
+from stages.body.resample import resample_linear, resample_times
 
 
 def test_integer_ratio_equals_taking_every_kth_frame():

@@ -1,10 +1,10 @@
-"""Shard grouping and the dataset views (stages/shard_stages.py, stages/shards/views.py)."""
+"""Shard grouping and the dataset views (stages/steps/shards.py, stages/shards/views.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from stages.shard_stages import ShardParams, shard_groups
+from stages.steps.shards import ShardParams, shard_groups
 
 
 def test_fixed_count_per_split_in_sorted_order():

@@ -168,7 +168,7 @@ def test_body_models_drive_amass_joints_and_humanml3d_picks_its_own_gender(raw, 
     from synthetic_body_model import write_synthetic_model
 
     from schemas.clip import ClipRecord
-    from stages.body_models import BodyModelConfig, joints_from_pose, load_body_model
+    from stages.body.models import BodyModelConfig, joints_from_pose, load_body_model
     from stages.readers.amass import read_amass_npz
     from stages.readers.humanml3d import amass_pose_data
 

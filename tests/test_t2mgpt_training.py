@@ -189,7 +189,7 @@ def test_tokenize_crops_from_frame_zero(vq_run):
 
 
 def _parser() -> argparse.ArgumentParser:
-    from stages.training.cli import register
+    from stages.cli.training import register
 
     parser = argparse.ArgumentParser(prog="motionpipe")
     register(parser.add_subparsers(dest="command"))

@@ -288,8 +288,8 @@ def _skips_in(tmp_path: Path, src: str) -> list[Skip]:
 @pytest.mark.parametrize("src,problem", [
     ('from conftest import motionpipe\ndef test_a():\n    if motionpipe("report", "--help").returncode:\n'
      '        pytest.skip("`motionpipe report` is not available yet")\n', "own code"),
-    ('def test_a():\n    if "xpose.cli" not in open("stages/commands.py").read():\n'
-     '        pytest.skip("stages/commands.py does not register stages.xpose.cli yet")\n', "not a missing"),
+    ('def test_a():\n    if "xpose.cli" not in open("stages/cli/datasets.py").read():\n'
+     '        pytest.skip("stages/cli/datasets.py does not register stages.cli.xpose yet")\n', "not a missing"),
     ('torch = pytest.importorskip("torch")\n', "required dependency"),
     ('needs = pytest.mark.skipif(importlib.util.find_spec("smplx") is None, reason="smplx is not installed")\n',
      "required dependency"),

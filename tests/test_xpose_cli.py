@@ -1,4 +1,4 @@
-"""``motionpipe xpose smooth|refine-fingers`` (stages.xpose.cli), through a parser built here."""
+"""``motionpipe xpose smooth|refine-fingers`` (stages.cli.xpose), through a parser built here."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stages.commands import InputError
-from stages.xpose import cli, fingers, smoothing
+from stages.cli import InputError
+from stages.xpose import fingers, smoothing
+from stages.cli import xpose as cli
 from conftest import REPO
 
 

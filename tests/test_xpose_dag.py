@@ -228,7 +228,7 @@ def test_humanact12_xpose_dag(raw, tmp_path):
 def test_rest_skeletons_come_from_an_smplx_model_and_the_persons_betas(raw, tmp_path):
     from synthetic_body_model import write_synthetic_model
 
-    from stages.body_models import default_rest_joints
+    from stages.body.models import default_rest_joints
 
     ws = workspace(raw, tmp_path / "smplx", NTU_TOML + "[sources.body_models]\npath = \"models\"\n")
     write_synthetic_model(ws / "models", "smplx", num_betas=10)

@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from stages.cli import add_command
 from stages.synth.ntu_writer import synth_clip, write_skeleton_file
 from stages.xpose.frames import (
     FramesError, crop_boxes, decode_video, expose_command, extract_image_folder, extract_sample, frame_name,
-    read_image, register_extract, write_frames,
+    read_image, write_frames,
 )
 
 W, H, N = 64, 36, 12
@@ -244,7 +245,7 @@ def test_cli_extract_frames(tmp_path: Path, ntu_pair, capsys):
     write_skeleton_file(tmp_path / "skel" / "S001C002P001R001A050.skeleton", synth_clip(N, seed=2))  # other view
     write_skeleton_file(tmp_path / "skel" / "S001C002P001R002A050.skeleton", synth_clip(N, seed=2))  # no video
     parser = argparse.ArgumentParser()
-    register_extract(parser.add_subparsers())
+    add_command(parser.add_subparsers(), "xpose", "extract-frames")
     args = parser.parse_args(["extract-frames", "--videos", str(tmp_path / "vid"), "--skeletons",
                               str(tmp_path / "skel"), "--out", str(tmp_path / "out")])
     assert args.func(args) == 0

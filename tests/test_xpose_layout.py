@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from stages.geometry.rotations import axis_angle_to_matrix
-from stages.body_models import default_rest_joints
+from stages.body.models import default_rest_joints
 from stages.xpose import layout, selection
 
 

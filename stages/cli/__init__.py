@@ -2,7 +2,7 @@
 
 ``COMMANDS`` lists them in help order; ``VERIFY_CHECKS`` the checks added to the engine's ``verify``
 (``pipeline.cli.add_verify_extension``). ``register`` adds both to the engine's parser; it is the
-``motionpipe.commands`` entry point (through ``stages.commands.register``). A command's module is
+``motionpipe.commands`` entry point (pyproject.toml). A command's module is
 imported only when that command parses its arguments or prints its help, so ``motionpipe --help``
 imports none of them; this module is the only one that creates (sub-)parsers.
 """
@@ -13,6 +13,12 @@ import argparse
 import importlib
 from dataclasses import dataclass
 from typing import Any, Callable, Union
+
+from pipeline.errors import MotionpipeError
+
+
+class InputError(MotionpipeError):
+    """What a command was given cannot be used (a file, an option); the message names it and why."""
 
 
 @dataclass(frozen=True)
@@ -49,25 +55,25 @@ class VerifyCheck:
 Entry = Union[Command, Group]
 
 COMMANDS: tuple[Entry, ...] = (
-    Command("synth", "stages.commands", "write synthetic raw datasets in each source's native format",
+    Command("synth", "stages.cli.datasets", "write synthetic raw datasets in each source's native format",
             "synth_arguments", "cmd_synth"),
-    Command("convert", "stages.commands", "convert one raw dataset file to a canonical clip .npz",
+    Command("convert", "stages.cli.datasets", "convert one raw dataset file to a canonical clip .npz",
             "convert_arguments", "cmd_convert"),
-    Command("inspect", "stages.commands", "summarise a raw file or a converted .npz", "inspect_arguments",
+    Command("inspect", "stages.cli.datasets", "summarise a raw file or a converted .npz", "inspect_arguments",
             "cmd_inspect"),
-    Command("features", "stages.hml3d_commands",
+    Command("features", "stages.cli.humanml3d",
             "HumanML3D 263-dim features of one joints file, or joints back from them", "features_arguments",
             "cmd_features"),
-    Command("export", "stages.hml3d_commands", "write a dataset layout from the workspace's outputs",
+    Command("export", "stages.cli.humanml3d", "write a dataset layout from the workspace's outputs",
             "export_arguments", "cmd_export"),
-    Command("validate", "stages.hml3d_commands",
+    Command("validate", "stages.cli.humanml3d",
             "re-read an exported layout as the training loaders do; list every problem", "validate_arguments",
             "cmd_validate"),
     Group("xpose", "ExPose refinement steps on single files: smooth, refine-fingers, extract-frames",
           "xpose_command", (
-              Command("smooth", "stages.xpose.cli", "smooth (N, T, 52, 3, 3) rotation matrices over time",
+              Command("smooth", "stages.cli.xpose", "smooth (N, T, 52, 3, 3) rotation matrices over time",
                       "smooth_arguments", "cmd_smooth"),
-              Command("refine-fingers", "stages.xpose.cli", "single-axis refinement of the 30 hand joints 22..51",
+              Command("refine-fingers", "stages.cli.xpose", "single-axis refinement of the 30 hand joints 22..51",
                       "refine_fingers_arguments", "cmd_refine_fingers"),
               Command("extract-frames", "stages.xpose.frames",
                       "extract every N-th video frame (and Kinect crop boxes) for ExPose",
@@ -78,30 +84,30 @@ COMMANDS: tuple[Entry, ...] = (
                 "summary_arguments", "cmd_summary"),
     )),
     Group("train", "train models on shard folders (T2M-GPT VQ-VAE, codes, GPT; UM-CVAE; DSAG)", "train_command", (
-        Command("t2mgpt-vq", "stages.training.cli", "train the T2M-GPT VQ-VAE on an hml263 shard folder",
+        Command("t2mgpt-vq", "stages.cli.training", "train the T2M-GPT VQ-VAE on an hml263 shard folder",
                 "vq_arguments", "cmd_vq"),
-        Command("t2mgpt-codes", "stages.training.cli", "tokenise an hml263 shard folder into a code shard folder",
+        Command("t2mgpt-codes", "stages.cli.training", "tokenise an hml263 shard folder into a code shard folder",
                 "codes_arguments", "cmd_codes"),
-        Command("t2mgpt-gpt", "stages.training.cli", "train the T2M-GPT transformer on a code shard folder",
+        Command("t2mgpt-gpt", "stages.cli.training", "train the T2M-GPT transformer on a code shard folder",
                 "gpt_arguments", "cmd_gpt"),
-        Command("umcvae", "stages.training.cli", "train UM-CVAE on an actor_* shard folder (ACTOR representation)",
+        Command("umcvae", "stages.cli.training", "train UM-CVAE on an actor_* shard folder (ACTOR representation)",
                 "umcvae_arguments", "cmd_action_model"),
-        Command("dsag", "stages.training.cli", "train DSAG on a dsag / dsag_ha12 shard folder",
+        Command("dsag", "stages.cli.training", "train DSAG on a dsag / dsag_ha12 shard folder",
                 "dsag_arguments", "cmd_action_model"),
     ), metavar="MODEL"),
-    Command("sample", "stages.t2mgpt_sample", "generate motion from a trained model (t2mgpt, umcvae, dsag)",
+    Command("sample", "stages.cli.sample", "generate motion from a trained model (t2mgpt, umcvae, dsag)",
             "sample_arguments", "cmd_sample"),
-    Command("eval", "stages.evaluation.cli",
+    Command("eval", "stages.cli.evaluation",
             "evaluate a trained model (umcvae, dsag: action protocol; t2mgpt) -> metrics JSON",
             "eval_arguments", "cmd_eval"),
-    Command("report", "stages.report.cli", "write a static HTML report of the workspace (sources, quarantine, "
+    Command("report", "stages.cli.report", "write a static HTML report of the workspace (sources, quarantine, "
             "stages, shards, previews, evaluation, lineage)", "report_arguments", "cmd_report"),
-    Command("preview", "stages.preview.cli", "render a clip's skeleton animation (mp4, gif, webp) or a contact "
+    Command("preview", "stages.cli.preview", "render a clip's skeleton animation (mp4, gif, webp) or a contact "
             "sheet (png, exr with depth)", "preview_arguments", "cmd_preview"),
 )
 
 # `verify --shards DIR`: exported shard sets against their shards.json
-VERIFY_CHECKS: tuple[VerifyCheck, ...] = (VerifyCheck("stages.commands", "shards_arguments", "verify_shards"),)
+VERIFY_CHECKS: tuple[VerifyCheck, ...] = (VerifyCheck("stages.cli.datasets", "shards_arguments", "verify_shards"),)
 
 
 def register(sub: Any) -> None:
@@ -156,7 +162,8 @@ class LazyParser(argparse.ArgumentParser):
                     _add(sub, child)
             else:
                 _function(self.entry.module, self.entry.arguments)(self)
-                self.set_defaults(func=getattr(importlib.import_module(self.entry.module), self.entry.run))
+                run = getattr(importlib.import_module(self.entry.module), self.entry.run)
+                self.set_defaults(func=_reporting_user_errors(run))
         return self
 
     def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:
@@ -167,6 +174,35 @@ class LazyParser(argparse.ArgumentParser):
 
     def format_help(self) -> str:
         return super(LazyParser, self.fill()).format_help()
+
+
+# Errors the libraries raise about the user's input (a bad file, too few clips): a command shows
+# them as one ``motionpipe: error:`` line, as the engine's own errors, not as a traceback.
+USER_ERRORS = (("stages.body.models", "BodyModelError"), ("stages.evaluation.action_protocol", "EvaluationError"),
+               ("stages.xpose.frames", "FramesError"))
+
+
+def _user_error(exc: BaseException) -> bool:
+    """Whether ``exc`` is one of :data:`USER_ERRORS` (only modules already imported can have raised one)."""
+    import sys
+
+    return any(isinstance(exc, getattr(sys.modules[m], name)) for m, name in USER_ERRORS if m in sys.modules)
+
+
+def _reporting_user_errors(run: Callable[..., Any]) -> Callable[..., Any]:
+    """``run(args)``, with a :data:`USER_ERRORS` exception raised again as the CLI's ``InputError``."""
+    import functools
+
+    @functools.wraps(run)
+    def call(args: Any) -> Any:
+        try:
+            return run(args)
+        except Exception as exc:
+            if not _user_error(exc):
+                raise
+            raise InputError(str(exc)) from exc
+
+    return call
 
 
 def _add(sub: Any, entry: Entry) -> None:

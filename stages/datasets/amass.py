@@ -23,7 +23,7 @@ AMASS_NUM_BETAS = 10  # shape coefficients the SMPL+H / SMPL-X models take (smpl
 def amass_body_models(files) -> dict:
     """``{model_type: {gender: {path, rel, digest}}}`` of the SMPL+H and SMPL-X files found.
     Their digests are in this output, so replacing a model file reruns the clips that use it."""
-    from stages.body_models import model_file_kind
+    from stages.body.models import model_file_kind
 
     found: dict[str, dict[str, dict]] = {}
     for clip in files:
@@ -65,7 +65,7 @@ def amass_clips(raw: SourceFile, models: dict, clip_id: str) -> dict:
     except NoMotionData as exc:
         notice(str(exc))
         return {}
-    from stages.body_models import model_for
+    from stages.body.models import model_for
 
     model, _ = model_for(models, model_type, gender, AMASS_NUM_BETAS)
     record = read_amass_npz(raw.path, rel=raw.rel, digest=raw.digest, body_model=model)

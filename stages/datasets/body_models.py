@@ -25,7 +25,7 @@ def body_model_choice(files, params: BodyModelParams) -> dict:
     """The ``<TYPE>_<GENDER>`` body-model file in ``[sources.body_models]`` (checked by loading
     it), else its one file with another name, else none (models of other types are ignored). Its
     content digest is in this stage's key, so replacing the file reruns its consumers."""
-    from stages.body_models import BodyModelConfig, load_body_model, model_file_kind
+    from stages.body.models import BodyModelConfig, load_body_model, model_file_kind
 
     kinds = {c: model_file_kind(files[c].rel) for c in files}
     chosen = [c for c in files if kinds[c] == (params.model_type, params.gender)]

@@ -63,7 +63,7 @@ def h36m_videopose3d_clips(npz: SourceFile) -> dict:
 @stage(name="h36m17", version="1", inputs={"clip": Input("h36m_expmap_clip")}, output=CLIP_SCHEMA)
 def h36m17(clip: dict) -> dict:
     """Human3.6M exp-map clips on the common 17-joint subset (VideoPose3D order)."""
-    from stages.mapping import map_clip
+    from stages.body.mapping import map_clip
 
     return map_clip(ClipRecord.from_record(clip), "h36m17").validate().to_record()
 
@@ -71,7 +71,7 @@ def h36m17(clip: dict) -> dict:
 @stage(name="h36m_ltd22", version="1", inputs={"clip": Input("h36m_expmap_clip")}, output=CLIP_SCHEMA)
 def h36m_ltd22(clip: dict) -> dict:
     """Human3.6M exp-map clips on LTD's 22 joints (the 3D motion-prediction protocol)."""
-    from stages.mapping import map_clip
+    from stages.body.mapping import map_clip
 
     return map_clip(ClipRecord.from_record(clip), "h36m_ltd22").validate().to_record()
 

@@ -39,7 +39,7 @@ def _joints_from_model(record, model: dict):
     """Replace a clip's joints by the SMPL model's joints for its axis-angle poses."""
     import numpy as np
 
-    from stages.body_models import BodyModelConfig, joints_from_pose, load_body_model
+    from stages.body.models import BodyModelConfig, joints_from_pose, load_body_model
 
     if model["model_type"] != "smpl":
         raise ValueError(f"HumanAct12 poses are SMPL (72 values): set [params.body_model] model_type = "
@@ -64,7 +64,7 @@ class MapParams:
        output=CLIP_SCHEMA)
 def humanact12_mapped(clip: dict, params: MapParams) -> dict:
     """HumanAct12 (SMPL-24) clips on another skeleton (default the HumanML3D t2m-22)."""
-    from stages.mapping import map_clip
+    from stages.body.mapping import map_clip
 
     return map_clip(ClipRecord.from_record(clip), params.target).validate().to_record()
 

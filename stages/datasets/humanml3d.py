@@ -102,9 +102,9 @@ def humanml3d_gender(source_meta: dict, rule: str) -> str:
 def hml_pose_data(clip: dict, models: dict, params: PoseDataParams) -> dict:
     """An AMASS clip as HumanML3D's ``pose_data/*.npy``: SMPL+H joints (52), every
     ``int(fps / 20)``-th frame, axes (x, y, z) -> (x, z, y)."""
-    from stages.body_models import model_for
+    from stages.body.models import model_for
     from stages.datasets.amass import AMASS_NUM_BETAS
-    from stages.body_models import joints_from_pose
+    from stages.body.models import joints_from_pose
     from stages.readers.humanml3d import TARGET_FPS, amass_pose_data, downsample_step
     from schemas.skeletons import get_mapping
 
@@ -136,7 +136,7 @@ def hml_pose_data(clip: dict, models: dict, params: PoseDataParams) -> dict:
         pose, fps = amass_pose_data(joints, fps_raw), fps_raw / step
         notes.append(f"every {step}th frame of {fps_raw:g} fps (HumanML3D step int(fps/20); {fps:g} fps)")
     else:
-        from stages.resample import resample_linear
+        from stages.body.resample import resample_linear
 
         pose, fps = amass_pose_data(resample_linear(joints, fps_raw, TARGET_FPS), TARGET_FPS), TARGET_FPS
         notes.append(f"{fps_raw:g} fps resampled to exactly 20 fps (linear in time; not the reference's step rule)")

@@ -40,7 +40,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline.errors import MotionpipeError
 
 PAPER_SEEDS, QUICK_SEEDS = 20, 3
 SEEDS_RULE = "seeds = None: 20 (ACTOR) for a paper-preset model, 3 otherwise (tiny models, demos)"
@@ -48,7 +47,7 @@ GENERATION_SEED_RULE = "class c of repetition r: numpy SeedSequence([r, c]).gene
 MMD_VARIANTS = ("sa_gcn", "dsag_mugl")
 
 
-class EvaluationError(MotionpipeError):
+class EvaluationError(ValueError):
     """The protocol cannot run on these inputs; the message names the input and why."""
 
 
@@ -404,7 +403,7 @@ def run_protocol(checkpoint: Path, recognizer_record: dict, shard_folder: Path, 
 def evaluate_record(model_record: dict, recognizer_record: dict, shard_folder: Path,
                     params: ProtocolParams) -> dict[str, Any]:
     """:func:`run_protocol` on a training stage's checkpoint record (saved to a temporary file)."""
-    from stages.action_sample import checkpoint_from_record
+    from stages.training.records import checkpoint_from_record
 
     with tempfile.TemporaryDirectory(prefix="eval_") as tmp:
         path = checkpoint_from_record(model_record, Path(tmp) / "model.pt")

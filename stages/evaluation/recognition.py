@@ -156,7 +156,7 @@ def extract_features(model, clips: list[np.ndarray], batch_size: int = 64, seed:
 def recognizer_to_record(model, meta: dict[str, Any]) -> dict:
     """A CHECKPOINT record (``schemas.training``): the weights as npz bytes, ``meta`` plus the
     model configuration and ``kind = "recognizer"``."""
-    from stages.train_stages import state_to_record
+    from stages.training.records import state_to_record
 
     return state_to_record(dict(model.state_dict()), {**meta, **model.config, "kind": KIND})
 
@@ -164,7 +164,7 @@ def recognizer_to_record(model, meta: dict[str, Any]) -> dict:
 def record_to_recognizer(record: dict):
     """The :class:`MotionRecognizer` of a record, in eval mode (``ValueError`` for a skipped or
     foreign record)."""
-    from stages.train_stages import record_to_state
+    from stages.training.records import record_to_state
 
     meta = record["meta"]
     if meta.get("kind") != KIND:

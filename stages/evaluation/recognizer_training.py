@@ -2,9 +2,10 @@
 
 :func:`train_recognizer` trains on (T, F) inputs: seeded numpy batches (a shuffled pass over the
 clips per epoch), a random ``window`` per clip and step, Adam, cross-entropy, initial hidden states
-from a seeded ``torch.Generator`` unless ``hidden_init = "zeros"``. :func:`train_recognizer_stage`
-is the global DAG stage on an ``actor_*`` or ``dsag*`` view: the split's samples in clip-id order,
-joints through ``recognizer_input``, the trained model as a CHECKPOINT record.
+from a seeded ``torch.Generator`` unless ``hidden_init = "zeros"``. :func:`train_recognizer_record`
+trains on an ``actor_*`` or ``dsag*`` view's shards (the split's samples in clip-id order, joints
+through ``recognizer_input``) and returns the model as a CHECKPOINT record; the global DAG stage is
+``stages/steps/recognizers.py``.
 """
 
 from __future__ import annotations
@@ -16,8 +17,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline import family
-from schemas.training import CHECKPOINT
 
 
 @dataclass(frozen=True)
@@ -163,7 +162,7 @@ def read_view(shards: Any, shard_set: dict, split: str) -> tuple[list[str], list
     """(clip ids, recognizer inputs, sample JSONs) of one split of a view's shard outputs, sorted."""
     from stages.evaluation.recognition import recognizer_input
     from stages.shards.format import ShardSet
-    from stages.train_stages import materialise
+    from stages.training.records import materialise
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="recognizer_") as tmp:
@@ -177,22 +176,16 @@ def read_view(shards: Any, shard_set: dict, split: str) -> tuple[list[str], list
     return [r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]
 
 
-@family(version="1", params=RecognizerParams, output=CHECKPOINT, granularity="global")
-def train_recognizer_stage(shards: Any, shard_set: dict, params: RecognizerParams) -> dict:
-    """The recognizer of one view (global stage): trained on ``params.split``, stored as a
-    CHECKPOINT record; a view without training samples gives a placeholder (``meta.skipped``)."""
+def train_recognizer_record(shards: Any, shard_set: dict, params: RecognizerParams) -> dict:
+    """The recognizer of one view trained on ``params.split`` (shard outputs as a global stage gets
+    them), as a CHECKPOINT record (``stages/steps/recognizers.py`` is the stage)."""
     import torch
 
-    from stages.action_train_stages import _untrained
     from stages.evaluation.recognition import recognizer_to_record
 
     manifest = shard_set["*"]["manifest"]
     view = manifest["dataset"]["view"]
-    if params.split == "train":
-        empty = _untrained(shard_set, "recognizer")
-        if empty is not None:
-            return empty
-    elif not manifest.get("samples", {}).get(params.split):
+    if params.split != "train" and not manifest.get("samples", {}).get(params.split):
         raise ValueError(f"recognizer on view {view!r}: no {params.split!r} samples "
                          f"(splits: {dict(sorted(manifest.get('samples', {}).items()))})")
     keys, clips, metas = read_view(shards, shard_set, params.split)

@@ -338,7 +338,7 @@ def record_digest(record: dict) -> str:
 
 
 def evaluator_from_record(record: dict, where: str = "stage t2m_evaluator", device: str = "cpu") -> T2MEvaluator:
-    from stages.train_stages import record_to_state
+    from stages.training.records import record_to_state
 
     return evaluator_from_state(record_to_state(record), record["meta"], digest=record_digest(record),
                                 where=where, device=device)
@@ -371,7 +371,6 @@ def train_evaluator(items: Sequence[Any], mean: np.ndarray, std: np.ndarray, *, 
     :func:`evaluator_from_state` / ``state_to_record``. ``config`` replaces the preset's sizes."""
     import torch
 
-    from stages.evaluation.t2m_protocol import crop_window
 
     if preset not in PRESETS:
         raise ValueError(f"t2m evaluator: preset must be one of {sorted(PRESETS)}, not {preset!r}")
@@ -431,3 +430,15 @@ def train_evaluator(items: Sequence[Any], mean: np.ndarray, std: np.ndarray, *, 
 __all__ = ["train_evaluator", "TRAIN_PRESETS", "POS_ENUMERATOR", "VIP_WORDS", "EvaluatorConfig", "PRESETS",
            "T2MEvaluator", "build_modules", "caption_tokens", "text_inputs", "hashed_word_vector", "load_modules",
            "expected_shapes", "state_of", "evaluator_from_state", "evaluator_from_record", "record_digest"]
+
+
+def crop_window(frames: int, rng: np.random.Generator, unit: int = 4, max_length: int = 196) -> tuple[int, int]:
+    """(start, length): ``(T // unit) * unit`` frames with probability 2/3, one unit fewer with 1/3
+    (never below one unit), at most ``max_length``; the offset uniform over the valid starts."""
+    units = frames // unit
+    if units < 1:
+        raise ValueError(f"crop: a motion of {frames} frames is shorter than one unit ({unit})")
+    if int(rng.integers(3)) == 2 and units > 1:
+        units -= 1
+    length = min(units * unit, (max_length // unit) * unit)
+    return int(rng.integers(0, frames - length + 1)), length

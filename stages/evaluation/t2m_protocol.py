@@ -30,6 +30,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from stages.evaluation.t2m_evaluator import crop_window
+
 
 @dataclass(frozen=True)
 class ProtocolParams:
@@ -92,18 +94,6 @@ def load_items(shards: str | Path, split: str, *, min_length: int = 40, max_leng
 def _num(v: Any) -> float:
     x = float(v or 0.0)
     return 0.0 if math.isnan(x) else x
-
-
-def crop_window(frames: int, rng: np.random.Generator, unit: int = 4, max_length: int = 196) -> tuple[int, int]:
-    """(start, length): ``(T // unit) * unit`` frames with probability 2/3, one unit fewer with 1/3
-    (never below one unit), at most ``max_length``; the offset uniform over the valid starts."""
-    units = frames // unit
-    if units < 1:
-        raise ValueError(f"crop: a motion of {frames} frames is shorter than one unit ({unit})")
-    if int(rng.integers(3)) == 2 and units > 1:
-        units -= 1
-    length = min(units * unit, (max_length // unit) * unit)
-    return int(rng.integers(0, frames - length + 1)), length
 
 
 @dataclass

@@ -85,13 +85,6 @@ def cmd_summary(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
-    """Add ``models summary`` (its entry of the ``stages.cli`` table) to ``sub``."""
-    from stages.cli import add_command
-
-    add_command(sub, "models")
-
-
 def summary_arguments(q: argparse.ArgumentParser) -> None:
     """``models summary MODEL --preset P [--json]``."""
     q.add_argument("model", choices=sorted(MODELS))

@@ -361,9 +361,9 @@ class Skeleton:
 
 
 def default_skeleton() -> Skeleton:
-    """SMPL-24 default rest skeleton (``stages.body_models.default_rest_offsets("smpl24")``); the
+    """SMPL-24 default rest skeleton (``stages.body.models.default_rest_offsets("smpl24")``); the
     released code uses the SMPL layer (mesh vertices or joints) instead."""
-    from stages.body_models import SMPL24_PARENTS, default_rest_offsets
+    from stages.body.models import SMPL24_PARENTS, default_rest_offsets
 
     return Skeleton(np.asarray(default_rest_offsets("smpl24"), np.float64), tuple(int(p) for p in SMPL24_PARENTS))
 

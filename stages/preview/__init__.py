@@ -1,6 +1,6 @@
 """Skeleton previews of canonical clip records: a fixed camera (``camera``), OpenCV drawing
 (``render``) and MP4 / GIF / WebP / PNG / EXR files (``writers``); ``motionpipe preview`` is
-``cli``, the ``preview`` stages are ``stages.preview_stages`` (docs/previews.md).
+``cli``, the ``preview`` stages are ``stages.steps.previews`` (docs/previews.md).
 
 This module turns a record (or a bare joints array) into a :class:`ClipView` (joints in the
 canonical y-up frame, bones, finger and side masks, a display label) and renders it.

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.digest import file_sha256
+from stages.readers.paths import file_sha256
 from schemas.clip import ClipRecord
 from stages.geometry.kinematics import forward_kinematics
 from stages.geometry.rotations import axis_angle_to_matrix
@@ -298,7 +298,7 @@ def peek_amass(path: str | os.PathLike) -> tuple[str, str]:
 # -- joints ---------------------------------------------------------------------------------------
 def _joints_from_model(path: str, model: Any, layout: str, poses: np.ndarray, trans: np.ndarray,
                        betas: np.ndarray) -> tuple[np.ndarray, list[str]]:
-    from stages.body_models import BodyModelError, joints_from_pose
+    from stages.body.models import BodyModelError, joints_from_pose
 
     if model.model_type != layout:
         raise ReaderError(f"{path}: a {layout} file needs a {layout} body model, got a {model.model_type} "
@@ -326,7 +326,7 @@ def _joints_from_model(path: str, model: Any, layout: str, poses: np.ndarray, tr
 
 
 def _joints_from_default(skeleton: str, rotations: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, list[str]]:
-    from stages.body_models import DEFAULT_REST_PROVENANCE, default_rest_offsets
+    from stages.body.models import DEFAULT_REST_PROVENANCE, default_rest_offsets
 
     offsets = default_rest_offsets(skeleton)
     offsets[0] = 0.0  # root joint at trans (the template pelvis J0 is unknown without the model)
@@ -345,7 +345,7 @@ def read_amass_npz(path: str | os.PathLike, rel: str | None = None, digest: str 
     ``rel`` is the path relative to the AMASS root (``<Dataset>/<subject>/<name>.npz``; default:
     the file name) and gives the clip id (``rel`` without ``.npz``), ``dataset`` and ``subject``;
     ``digest`` its sha256 when the caller has it. ``body_model`` (a loaded
-    ``stages.body_models.BodyModel`` of the file's type) gives the joints; without it they come
+    ``stages.body.models.BodyModel`` of the file's type) gives the joints; without it they come
     from the default rest skeleton. Raises :class:`NoMotionData` for subject shape files and
     :class:`AmassFormatError` naming the key for every malformed one.
     """

@@ -47,3 +47,14 @@ def inside_root(file_path: str, rel: str) -> bool:
     root = Path(file_path[: len(file_path) - len(rel)] or "/").resolve()
     real = Path(file_path).resolve()
     return root in real.parents
+
+
+def file_sha256(path: str, chunk: int = 1 << 20) -> str:
+    """Hex sha256 of a file's bytes, streamed (a record's provenance digest)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()

@@ -40,7 +40,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from pipeline.digest import file_sha256
+from stages.readers.paths import file_sha256
 from schemas.clip import ClipRecord
 from stages.geometry.rotations import axis_angle_to_matrix
 from stages.readers.errors import ReaderError

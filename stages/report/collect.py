@@ -17,17 +17,14 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import MotionpipeError
+from schemas.clip import CLIP_SCHEMA
+from stages.report.errors import ReportError
 
-CLIP_SCHEMA = "clip"
 PREVIEW_SCHEMA = "preview"
 EVAL_SCHEMA = "eval_metrics"
 SHARD_SET_SUFFIX = "_shard_set"
 RUN_STATS_NOTE = ("per-stage counts and times come from the manifest's run_stages table (every run); "
                   "'last run' is the latest run that planned the stage")
-
-
-class ReportError(MotionpipeError):
-    """The report cannot be made (no manifest, an unknown clip, an unreadable output)."""
 
 
 @dataclass
@@ -110,7 +107,7 @@ def clip_sources(ws: Any, db: Any, order: list[str], schemas: dict[str, str],
     entries = []
     seen: set[tuple[Any, ...]] = set()
     for stage in order:
-        if schemas.get(stage) != CLIP_SCHEMA:
+        if schemas.get(stage) != CLIP_SCHEMA.name:
             continue
         refs = sorted({r for (r,) in db.execute(
             "SELECT DISTINCT i.ref FROM heads h JOIN action_inputs i ON i.key=h.key WHERE h.stage=?", (stage,))})

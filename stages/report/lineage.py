@@ -10,14 +10,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from stages.report.collect import CLIP_SCHEMA, ReportError
+from schemas.clip import CLIP_SCHEMA
+from stages.report.errors import ReportError
 
 MAX_NODES = 200
 
 
 def default_clip(db: Any, schemas: dict[str, str]) -> str | None:
     """The first clip id, in sorted order, among the outputs of clip-record stages (else of any stage)."""
-    stages = sorted(s for s, schema in schemas.items() if schema == CLIP_SCHEMA)
+    stages = sorted(s for s, schema in schemas.items() if schema == CLIP_SCHEMA.name)
     if stages:
         marks = ",".join("?" * len(stages))
         row = db.execute(f"SELECT MIN(clip) FROM outputs WHERE stage IN ({marks})", stages).fetchone()

@@ -3,7 +3,7 @@
 A view's ``build`` function turns one clip's upstream records into a sample, ``(split,
 {tensor: array}, meta)``, or ``None`` to leave the clip out. The tensors a view declares are the
 members of every sample (``<key>.<tensor>.npy``); ``meta`` becomes ``<key>.json``. Views are
-declared in ``dags/views.py`` and turned into stages by ``stages/shard_stages.py``.
+declared in ``dags/views.py`` and turned into stages by ``stages/steps/shards.py``.
 """
 
 from __future__ import annotations

@@ -135,7 +135,7 @@ def generate(action: str, frames: int, fps: float = 30.0, seed: int = 0, stature
     from stages.geometry.kinematics import forward_kinematics
     from stages.geometry.rotations import axis_angle_to_matrix
     from schemas.skeletons import SMPL_24
-    from stages.body_models import default_rest_offsets
+    from stages.body.models import default_rest_offsets
 
     if action not in ACTIONS:
         raise ValueError(f"unknown synthetic action {action!r} (known: {', '.join(ACTIONS)})")
@@ -203,7 +203,7 @@ def _long_bank(action: str, seed: int) -> Motion:
     from stages.geometry.kinematics import forward_kinematics
     from stages.geometry.rotations import axis_angle_to_matrix
     from schemas.skeletons import SMPL_24
-    from stages.body_models import default_rest_offsets
+    from stages.body.models import default_rest_offsets
 
     if action not in SINGLE_ACTIONS:
         raise ValueError(f"long bank clips exist for single-person actions ({', '.join(SINGLE_ACTIONS)}), "

@@ -9,7 +9,7 @@ decay 0.01, PyTorch's default, as ``train_cvae.py``), no scheduler. Clips are cu
 ``fair = False``), so every frame counts in the loss.
 
 rcxyz uses forward kinematics on the default SMPL-24 rest skeleton
-(``stages.body_models.default_rest_offsets("smpl24")``), root-relative per frame (translation added
+(``stages.body.models.default_rest_offsets("smpl24")``), root-relative per frame (translation added
 only with ``vertstrans``); the released code runs the SMPL layer (mesh vertices by default).
 
 FiLM bank (§3.4): after training (and at every checkpoint) the gamma, beta of up to ``bank_size``

@@ -20,13 +20,13 @@ frames are extracted for ids below both lengths, and counts differing by more th
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import re
 from typing import Any, Iterator
 
 import numpy as np
 
-from pipeline.errors import MotionpipeError
 
 KINECT_COLOR_SIZE = (1920, 1080)  # colorX/colorY pixel space (sources.md §1.2)
 FRONT_VIEWS = ("C003R001", "C002R002")  # DSAG's "front facing samples" (models_dsag_umcvae.md §1.1)
@@ -40,7 +40,7 @@ VIDEO_EXTENSIONS = (".avi", ".mp4", ".mkv", ".mov")
 _NTU_IN_NAME = re.compile(r"S\d{3}C\d{3}P\d{3}R\d{3}A\d{3}")
 
 
-class FramesError(MotionpipeError, ValueError):
+class FramesError(ValueError):
     """A video, image or skeleton cannot be used; the message names the file and why."""
 
 
@@ -224,11 +224,9 @@ def view_of(name: str | os.PathLike) -> str:
 
 
 def _canonical_dump(value: Any, path: str) -> None:
-    from pipeline.digest import canonical_json
-
     tmp = os.path.join(os.path.dirname(path), f".{os.path.basename(path)}.{os.getpid()}.tmp")
     with open(tmp, "w", encoding="utf-8") as f:
-        f.write(canonical_json(value) + "\n")
+        f.write(json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False) + "\n")
     os.replace(tmp, path)
 
 
@@ -268,7 +266,7 @@ def extract_sample(video_path: str | os.PathLike, skeleton_path: str | os.PathLi
     when absent) in video pixels, with the stride, sizes, margin and both inputs' sha256; when it
     already records the same inputs and settings and the frames exist, nothing is done
     (``skipped=True``)."""
-    from pipeline.digest import file_sha256
+    from stages.readers.paths import file_sha256
     from stages.readers.ntu import read_ntu
     from stages.readers.ntu_naming import parse_ntu_name
 
@@ -355,7 +353,7 @@ def extract_image_folder(folder: str | os.PathLike, sample: str, out_dir: str | 
     Images (``IMAGE_EXTENSIONS``) are ordered by the numbers in their names (natural order, not
     listing order); the frame id is the 0-based position in that order. ``frames.json`` records
     the source file of every frame id and their sha256; an identical earlier run is skipped."""
-    from pipeline.digest import file_sha256
+    from stages.readers.paths import file_sha256
 
     folder, out_dir = os.fspath(folder), os.fspath(out_dir)
     _check_sample(sample)
@@ -502,13 +500,6 @@ def cmd_extract_frames(args) -> int:
             pool.shutdown()
     print("extract-frames: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
     return 1 if counts["failed"] else 0
-
-
-def register_extract(sub: Any) -> None:
-    """Add ``extract-frames`` (its entry of the ``stages.cli`` table, under ``motionpipe xpose``) to ``sub``."""
-    from stages.cli import add_command
-
-    add_command(sub, "xpose", "extract-frames")
 
 
 def extract_frames_arguments(p: Any) -> None:

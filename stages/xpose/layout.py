@@ -31,7 +31,7 @@ WRISTS = (21, 20)  # DSAG's wrist order: right, left (§2.1)
 def rest_skeletons(betas: np.ndarray, present: np.ndarray, model: Any = None) -> tuple[np.ndarray, str]:
     """(P, 52, 3) rest joints from per-frame betas (F, P, B) and presence (F, P), and a provenance line."""
     from schemas.skeletons import get_skeleton
-    from stages.body_models import DEFAULT_REST_PROVENANCE, default_rest_joints, rest_joints
+    from stages.body.models import DEFAULT_REST_PROVENANCE, default_rest_joints, rest_joints
 
     P = betas.shape[1]
     if model is None:

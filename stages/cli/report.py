@@ -21,7 +21,8 @@ def write_report(ws: Any, out: Path, dag: str | None = None, clip: str | None = 
                  screenshot: bool = False) -> Path:
     """Build the report of ``ws`` into the folder ``out``; returns the path of ``index.html``."""
     from stages.report import html, plots
-    from stages.report.collect import ReportError, collect
+    from stages.report.collect import collect
+    from stages.report.errors import ReportError
 
     out = Path(out).resolve()
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "index.html").exists())):

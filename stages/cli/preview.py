@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from stages.commands import InputError
+from stages.cli import InputError
 
 SEARCH_DAGS = ("sources", "humanml3d", "ntu_xpose", "humanact12_xpose")
 FORMATS = ("mp4", "gif", "webp", "png", "exr")
@@ -23,7 +23,7 @@ FORMATS = ("mp4", "gif", "webp", "png", "exr")
 def clip_stages(ws: Any) -> list[str]:
     """Canonical-clip stages to search, in the documented order (duplicates dropped)."""
     from pipeline.dag import load_dag
-    from stages.preview_stages import by_class
+    from stages.steps.previews import by_class
 
     specs = ([ws.config.dag] if ws.config.dag else []) + [d for d in SEARCH_DAGS if d != ws.config.dag]
     ws.import_paths()
@@ -71,7 +71,7 @@ def load_view(args: argparse.Namespace):
 
     path = Path(args.clip)
     if args.clip.endswith(".npy"):
-        from stages.commands import load_npy
+        from stages.cli.datasets import load_npy
 
         try:
             return view_from_joints(load_npy(path), clip_id=path.stem, skeleton=args.skeleton, fps=args.fps or 20.0,
@@ -79,7 +79,7 @@ def load_view(args: argparse.Namespace):
         except ValueError as exc:
             raise InputError(f"{path}: {exc}") from None
     if args.clip.endswith(".npz") and path.exists():
-        from stages.commands import load_converted
+        from stages.cli.datasets import load_converted
 
         try:
             return clip_view(load_converted(path).to_record(), args.label_space)
@@ -104,7 +104,7 @@ def cmd_preview(args: argparse.Namespace) -> int:
 
     from stages.preview import frames_digest, render_view, select_frames
     from stages.preview.writers import contact_sheet, encode_animation, sheet_indices, write_exr, write_mp4, write_png
-    from stages.preview_stages import parse_size
+    from stages.steps.previews import parse_size
 
     fmt = _format(args)
     try:

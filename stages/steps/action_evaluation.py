@@ -69,7 +69,7 @@ def evaluate_stage(model: Any, recognizer: Any, shards: Any, shard_set: dict, pa
     model and recognizer stages in the metrics (the bindings)."""
     from stages.evaluation.action_protocol import EvaluationError, TooFewClips, evaluate_record
     from stages.evaluation.lengths import length_plot_png
-    from stages.train_stages import materialise
+    from stages.training.records import materialise
 
     m, r = model["*"], recognizer["*"]
     view = shard_set["*"]["manifest"]["dataset"]["view"]
@@ -109,6 +109,6 @@ def action_eval(name: str, model_stage: str, recognizer_stage: str, view: str):
 
 def recognizer(name: str, view: str):
     """The recognizer-training stage ``name`` on a view's shards (``recognizer_training``)."""
-    from stages.evaluation import recognizer_training as rt
+    from stages.steps.recognizers import train_recognizer_stage
 
-    return rt.train_recognizer_stage.instance(name, inputs=view_ports(view))
+    return train_recognizer_stage.instance(name, inputs=view_ports(view))

@@ -55,7 +55,7 @@ def _check_sample(sample, clip_id: str, stride: int) -> None:
 def _model(model_choice: dict):
     if not model_choice.get("path"):
         return None
-    from stages.body_models import BodyModelConfig, load_body_model
+    from stages.body.models import BodyModelConfig, load_body_model
 
     return load_body_model(BodyModelConfig("smplx", model_choice["path"], model_choice["gender"],
                                            model_choice["num_betas"]))

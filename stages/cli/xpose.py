@@ -12,7 +12,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from stages.commands import InputError, load_npy
+from stages.cli import InputError
+from stages.cli.datasets import load_npy
 
 SMOOTH_MODES = ("released", "paper", "closed", "fidelity")
 FINGER_MODES = ("released", "paper", "closed")

@@ -9,11 +9,9 @@ import json
 from pathlib import Path
 from typing import Any, Callable
 
-from pipeline.errors import MotionpipeError
+from stages.cli import InputError
 
 
-class InputError(MotionpipeError):
-    """A file given on the command line cannot be read; the message names it and why."""
 
 
 def load_npy(path: Path) -> Any:
@@ -261,13 +259,6 @@ def _synth_release(args: argparse.Namespace, sources: list[str]) -> int:
             " (of the ntu names at this scale)" if ds.name == "expose" else "")
         print(f"{label}: " + ", ".join(f"{k}={v}" for k, v in info.items()) + f" ({rate:.1f} MB/s)")
     return 0
-
-
-def register(sub: Any) -> None:
-    """The ``motionpipe.commands`` entry point (pyproject.toml): the command table of ``stages.cli``."""
-    from stages.cli import register as register_table
-
-    register_table(sub)
 
 
 def synth_arguments(p: argparse.ArgumentParser) -> None:

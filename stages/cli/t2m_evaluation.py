@@ -1,4 +1,4 @@
-"""``motionpipe eval`` for T2M-GPT checkpoints (called by ``stages/evaluation/cli.py``).
+"""``motionpipe eval`` for T2M-GPT checkpoints (called by ``stages/cli/evaluation.py``).
 
 ``MODEL_CHECKPOINT`` is a ``motionpipe train t2mgpt-vq|t2mgpt-gpt`` file or the workspace stage
 ``t2mgpt_vq`` / ``t2mgpt_gpt``. A VQ-VAE runs the reconstruction protocol, a GPT the generation
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from stages.commands import InputError
+from stages.cli import InputError
 
 STAGES = ("t2mgpt_vq", "t2mgpt_gpt")
 
@@ -57,9 +57,9 @@ def _sha256_file(path: Path) -> str:
 
 
 def _workspace_record(args: argparse.Namespace, stage: str, what: str = "stage") -> dict:
-    from stages.evaluation.cli import _stage_record
+    from stages.cli.eval_inputs import stage_record
 
-    return _stage_record(args, stage, what, "run 'motionpipe run --dag train_t2mgpt' first, or pass files")
+    return stage_record(args, stage, what, "run 'motionpipe run --dag train_t2mgpt' first, or pass files")
 
 
 def _file_model(path: Path, want: str | None, device: str) -> tuple[Any, dict, dict]:
@@ -78,8 +78,8 @@ def _file_model(path: Path, want: str | None, device: str) -> tuple[Any, dict, d
 
 def resolve_models(args: argparse.Namespace) -> tuple[str, dict, dict]:
     """(mode, models for :func:`t2m_stages.run_protocol`, the JSON's ``model``)."""
-    from stages.evaluation.t2m_stages import _record_model, _stats, gpt_model
-    from stages.t2mgpt_stages import vq_model
+    from stages.steps.t2m_evaluation import _record_model, _stats, gpt_model
+    from stages.steps.t2mgpt import vq_model
 
     device = args.device
     target = Path(args.checkpoint)
@@ -146,7 +146,7 @@ def resolve_evaluator(args: argparse.Namespace, mean: np.ndarray, std: np.ndarra
     name = args.evaluator or "t2m_evaluator"
     path = Path(name)
     if path.is_file():
-        from stages.evaluation.cli import read_record_file
+        from stages.cli.eval_inputs import read_record_file
 
         record, source = read_record_file(path, "an evaluator record"), {"file": name}
     else:
@@ -178,10 +178,10 @@ def evaluate_t2m(args: argparse.Namespace) -> dict:
     """The metrics JSON (a plain dict) of a T2M-GPT checkpoint; the caller writes it."""
     import torch
 
-    from stages.evaluation.cli import resolve_dataset
-    from stages.evaluation.eval_stages import to_json
+    from stages.cli.eval_inputs import resolve_dataset
+    from stages.steps.action_evaluation import to_json
     from stages.evaluation.t2m_protocol import load_items
-    from stages.evaluation.t2m_stages import _too_few, run_protocol
+    from stages.steps.t2m_evaluation import _too_few, run_protocol
 
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError("eval: --device cuda but torch.cuda.is_available() is False")

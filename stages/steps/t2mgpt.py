@@ -16,7 +16,7 @@ import numpy as np
 
 from pipeline import Input, stage
 from schemas.training import CHECKPOINT, TOKENS
-from stages.train_stages import record_to_state, train_on_view
+from stages.training.records import record_to_state, train_on_view
 
 __all__ = ["CHECKPOINT", "TOKENS", "record_to_state"]
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from stages.commands import InputError
+from stages.cli import InputError
 
 
 def generate(vq: Any, gpt: Any, text_encoder: Any, text: str, mean: np.ndarray, std: np.ndarray, *,
@@ -40,7 +40,7 @@ def generate(vq: Any, gpt: Any, text_encoder: Any, text: str, mean: np.ndarray, 
 def _from_workspace(args: argparse.Namespace):
     from pipeline.workspace import Workspace
     from stages.models.t2mgpt_gpt import GPT_PRESETS, GPTConfig, T2MGPT
-    from stages.t2mgpt_stages import vq_model, record_to_state
+    from stages.steps.t2mgpt import vq_model, record_to_state
     from stages.training.text_encoders import make_text_encoder
 
     ws = Workspace.open(args.workspace)
@@ -94,7 +94,7 @@ def _from_files(args: argparse.Namespace):
 
 def cmd_sample(args: argparse.Namespace) -> int:
     if args.model != "t2mgpt":
-        from stages.action_sample import cmd_sample_action
+        from stages.cli.action_sample import cmd_sample_action
 
         return cmd_sample_action(args)
     if not args.text:
@@ -122,7 +122,7 @@ def cmd_sample(args: argparse.Namespace) -> int:
 
 def sample_arguments(p: argparse.ArgumentParser) -> None:
     """``motionpipe sample t2mgpt|umcvae|dsag``."""
-    from stages.action_sample import add_arguments
+    from stages.cli.action_sample import add_arguments
 
     p.add_argument("model", choices=["t2mgpt", "umcvae", "dsag"])
     p.add_argument("--text", help="t2mgpt: the caption")

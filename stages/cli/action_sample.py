@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from stages.commands import InputError
+from stages.cli import InputError
 
 _DEFAULT_STAGE = {"umcvae": "umcvae_humanact12", "dsag": "dsag_ntu"}
 
@@ -42,19 +42,9 @@ def _checkpoint(args: argparse.Namespace, tmp: Path) -> Path:
     meta = record["meta"]
     if meta.get("skipped"):
         raise InputError(f"stage {stage!r} trained nothing: {meta['skipped']}")
+    from stages.training.records import checkpoint_from_record
+
     return checkpoint_from_record(record, tmp / "model.pt")
-
-
-def checkpoint_from_record(record: dict, path: Path) -> Path:
-    """A training stage's checkpoint record (``stages/train_stages.py``) saved as a checkpoint file
-    that ``sample_umcvae`` / ``sample_dsag`` read."""
-    from stages.train_stages import record_extras, record_to_state
-    from stages.training.checkpoint import save_checkpoint
-
-    meta = record["meta"]
-    ckpt = {"kind": meta["kind"], "model": record_to_state(record), "config": meta["config"],
-            "preset": meta["preset"], "step": meta["step"], **record_extras(record)}
-    return save_checkpoint(path, ckpt)
 
 
 def _save(target: Path, arrays: dict[str, np.ndarray]) -> list[str]:

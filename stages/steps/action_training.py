@@ -1,7 +1,7 @@
 """Training stages of the ``train_umcvae`` and ``train_dsag`` DAGs (docs/training.md).
 
 Each trains on one shard view (materialised from the view's shard outputs) and stores the best
-checkpoint as a record (``stages/train_stages.py``); keyed like any stage, so an unchanged
+checkpoint as a record (``stages/training/records.py``); keyed like any stage, so an unchanged
 configuration never retrains.
 """
 
@@ -14,10 +14,10 @@ import numpy as np
 
 from pipeline import family, notice
 from schemas.training import CHECKPOINT
-from stages.train_stages import train_on_view
+from stages.training.records import train_on_view
 
 
-def _untrained(shard_set: dict, kind: str) -> dict | None:
+def untrained(shard_set: dict, kind: str) -> dict | None:
     """A placeholder record (and a notice) when the view has samples but none in its training
     split; sampling from it names the reason. (A view whose dataset is not configured never gets
     here: its stages have nothing to do.)"""
@@ -44,7 +44,7 @@ def train_umcvae_stage(shards: Any, shard_set: dict, params: UMCVAETrainParams) 
     """UM-CVAE on an ``actor_*`` view (the FiLM bank is kept with the weights)."""
     from stages.training.umcvae import train_umcvae
 
-    empty = _untrained(shard_set, "umcvae")
+    empty = untrained(shard_set, "umcvae")
     if empty is not None:
         return empty
     return train_on_view(shards, shard_set, train_umcvae, "umcvae", params, extras=("bank",),
@@ -65,7 +65,7 @@ def train_dsag_stage(shards: Any, shard_set: dict, params: DSAGTrainParams) -> d
     """DSAG on a ``dsag*`` view."""
     from stages.training.dsag import train_dsag
 
-    empty = _untrained(shard_set, "dsag")
+    empty = untrained(shard_set, "dsag")
     if empty is not None:
         return empty
     return train_on_view(shards, shard_set, train_dsag, "dsag", params, extras=("rest", "view_rot"), kl=params.kl)

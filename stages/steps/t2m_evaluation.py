@@ -58,7 +58,7 @@ def _stats(shard_set: dict) -> tuple[np.ndarray, np.ndarray]:
 
 def _items(shards: Any, shard_set: dict, split: str, min_length: int, max_length: int, tmp: str):
     from stages.evaluation.t2m_protocol import load_items
-    from stages.train_stages import materialise
+    from stages.training.records import materialise
 
     folder = materialise(shards, shard_set["*"], Path(tmp) / "shards")
     return load_items(folder, split, min_length=min_length, max_length=max_length)
@@ -70,9 +70,9 @@ def train_evaluator_stage(shards: Any, shard_set: dict, params: EvaluatorTrainPa
     """Train our evaluator on the hml263 train split (a checkpoint record, kind ``t2m-evaluator``)."""
     import torch
 
-    from stages.evaluation.eval_stages import to_json
+    from stages.steps.action_evaluation import to_json
     from stages.evaluation.t2m_evaluator import train_evaluator
-    from stages.train_stages import state_to_record
+    from stages.training.records import state_to_record
 
     torch.set_num_threads(1)
     mean, std = _stats(shard_set)
@@ -91,7 +91,7 @@ def train_evaluator_stage(shards: Any, shard_set: dict, params: EvaluatorTrainPa
 def gpt_model(record: dict):
     """The T2M-GPT of a ``t2mgpt_gpt`` record, eval mode."""
     from stages.models.t2mgpt_gpt import GPT_PRESETS, GPTConfig, T2MGPT
-    from stages.train_stages import record_to_state
+    from stages.training.records import record_to_state
 
     cfg = record["meta"].get("config") or {}
     gpt = T2MGPT(GPTConfig(**cfg) if cfg else GPT_PRESETS[record["meta"]["preset"]])
@@ -150,7 +150,7 @@ def run_protocol(mode: str, items: list, evaluator: Any, models: dict, params: P
 
 
 def _output(out: dict, title: str) -> dict:
-    from stages.evaluation.eval_stages import to_json
+    from stages.steps.action_evaluation import to_json
     from stages.evaluation.lengths import length_plot_png
 
     png = np.zeros(0, np.uint8)
@@ -163,9 +163,9 @@ def _evaluate(mode: str, shards: Any, shard_set: dict, vq: dict, evaluator: dict
               gpt: dict | None = None) -> dict:
     import torch
 
-    from stages.evaluation.eval_stages import skipped_output
+    from stages.steps.action_evaluation import skipped_output
     from stages.evaluation.t2m_evaluator import evaluator_from_record
-    from stages.t2mgpt_stages import vq_model
+    from stages.steps.t2mgpt import vq_model
 
     torch.set_num_threads(1)
     stage = "eval_t2mgpt" if mode == "generation" else "eval_t2mgpt_vq"

@@ -66,7 +66,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline.errors import MotionpipeError
 from schemas.skeletons import SMPL_24, SMPLH_52, SMPLX_55
 from stages.readers.errors import ReaderError
 from stages.readers.safe_pickle import PickledArrayError, StandIn, UnsafePickleError, load_array, load_pickle
@@ -101,7 +100,7 @@ _FILE_PREFIX = {"smpl": "SMPL", "smplh": "SMPLH", "smplx": "SMPLX"}
 # ------------------------------------------------------------------------------------------------
 
 
-class BodyModelError(MotionpipeError):
+class BodyModelError(ValueError):
     """A body-model file is missing, unreadable or malformed, or inputs do not fit the model."""
 
 

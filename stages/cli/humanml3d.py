@@ -8,7 +8,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from stages.commands import InputError, load_npy
+from stages.cli import InputError
+from stages.cli.datasets import load_npy
 
 
 def cmd_features(args: argparse.Namespace) -> int:

@@ -123,3 +123,14 @@ def trained_record(result: Any, kind: str, params: Any, extras: tuple[str, ...] 
 def record_extras(record: dict) -> dict[str, Any]:
     """The ``extras`` entries of a :func:`trained_record` (``record_to_state`` leaves them out)."""
     return {k[len(EXTRA_PREFIX):]: v for k, v in _load_state(record).items() if k.startswith(EXTRA_PREFIX)}
+
+
+def checkpoint_from_record(record: dict, path: Path) -> Path:
+    """A training stage's checkpoint record (``stages/training/records.py``) saved as a checkpoint file
+    that ``sample_umcvae`` / ``sample_dsag`` read."""
+    from stages.training.checkpoint import save_checkpoint
+
+    meta = record["meta"]
+    ckpt = {"kind": meta["kind"], "model": record_to_state(record), "config": meta["config"],
+            "preset": meta["preset"], "step": meta["step"], **record_extras(record)}
+    return save_checkpoint(path, ckpt)
