@@ -13,22 +13,16 @@ from pipeline import Dag, Input
 from stages.steps import xpose as xs
 from stages.datasets import body_models, expose, humanact12
 from stages.datasets.catalogue import sources_of
-from stages.steps.shards import view_stages
 
-ha12_xpose_sequence = xs.humanact12_sequence.instance(
-    "ha12_xpose_sequence", inputs={"expose": Input("ha12_expose_npz"), "joints": Input("humanact12_clip", optional=True),
-                                   "model": Input("xpose_body_model", broadcast=True)})
-_tail = xs.refinement_stages("ha12", "ha12_xpose_sequence")
-_shards = view_stages(views.DSAG_HA12)
-
-dag = Dag(
-    "humanact12_xpose",
-    sources=sources_of([humanact12.DATASET, expose.DATASET, body_models.DATASET],
-                       only=("humanact12", "expose_humanact12", "body_models")),
-    stages=[humanact12.humanact12_clip, xpose_body_model, expose.ha12_expose_npz, ha12_xpose_sequence, *_tail,
-            *_shards],
-    description="HumanAct12-Xpose: ExPose + HumanAct12 root -> smoothed, finger-refined 52-joint data",
-)
+_xpose = xs.xpose_chain("ha12", xs.humanact12_sequence, {"expose": Input("ha12_expose_npz"),
+                                                          "joints": Input("humanact12_clip", optional=True),
+                                                          "model": Input("xpose_body_model", broadcast=True)},
+                        views.DSAG_HA12)
+_sources = sources_of([humanact12.DATASET, expose.DATASET, body_models.DATASET],
+                      only=("humanact12", "expose_humanact12", "body_models"))
+dag = Dag("humanact12_xpose", sources=_sources, stages=[humanact12.humanact12_clip, xpose_body_model,
+                                                        expose.ha12_expose_npz, *_xpose],
+          description="HumanAct12-Xpose: ExPose + HumanAct12 root -> smoothed, finger-refined 52-joint data")
 
 
 def example_workspace(root: Path, clips: int = 12, seed: int = 0) -> dict[str, str]:

@@ -16,7 +16,6 @@ from pipeline import Dag, Input
 from stages.steps import xpose as xs
 from stages.datasets import body_models, expose, ntu
 from stages.datasets.catalogue import sources_of
-from stages.steps.shards import view_stages
 
 
 @dataclass(frozen=True)
@@ -28,20 +27,14 @@ class SmplxModelParams:
 
 xpose_body_model = body_models.body_model_choice.instance("xpose_body_model", params=SmplxModelParams)
 
-ntu_xpose_sequence = xs.ntu_sequence.instance(
-    "ntu_xpose_sequence", inputs={"expose": Input("ntu_expose"), "kinect": Input("ntu_clip", optional=True),
-                                  "model": Input("xpose_body_model", broadcast=True)})
-_tail = xs.refinement_stages("ntu", "ntu_xpose_sequence")
-_shards = view_stages(views.DSAG)
-
-dag = Dag(
-    "ntu_xpose",
-    sources=sources_of([ntu.DATASET, expose.DATASET, body_models.DATASET], only=("ntu", "expose", "expose_h5",
-                                                                            "body_models")),
-    stages=[ntu.ntu_clip, xpose_body_model, expose.ntu_expose_npz, expose.ntu_expose_h5, expose.ntu_expose,
-            ntu_xpose_sequence, *_tail, *_shards],
-    description="NTU-Xpose: ExPose + Kinect -> smoothed, finger-refined 52-joint DSAG/ACTOR data",
-)
+_xpose = xs.xpose_chain("ntu", xs.ntu_sequence, {"expose": Input("ntu_expose"),
+                                                  "kinect": Input("ntu_clip", optional=True),
+                                                  "model": Input("xpose_body_model", broadcast=True)}, views.DSAG)
+_sources = sources_of([ntu.DATASET, expose.DATASET, body_models.DATASET],
+                      only=("ntu", "expose", "expose_h5", "body_models"))
+_expose = [expose.ntu_expose_npz, expose.ntu_expose_h5, expose.ntu_expose]
+dag = Dag("ntu_xpose", sources=_sources, stages=[ntu.ntu_clip, xpose_body_model, *_expose, *_xpose],
+          description="NTU-Xpose: ExPose + Kinect -> smoothed, finger-refined 52-joint DSAG/ACTOR data")
 
 
 def example_workspace(root: Path, clips: int = 12, seed: int = 0) -> dict[str, str]:

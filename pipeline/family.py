@@ -87,8 +87,9 @@ class Family:
                                    family_params=params)
 
 
-def family(*, version: str | Computed, output: Schema | Computed, inputs: Mapping[str, Input | str] | Computed | None = None,
-           params: type | None = None, granularity: str = "clip", expand: bool = False,
+def family(*, version: str | Computed, output: Schema | Computed,
+           inputs: Mapping[str, Input | str] | Computed | None = None, params: type | None = None,
+           granularity: str = "clip", expand: bool = False,
            group_by: Callable[..., Mapping[str, list[str]]] | None = None) -> Callable[[Callable[..., Any]], Family]:
     """Declare a family (see the module docstring); the arguments are :func:`pipeline.stage`'s,
     where ``version``, ``output`` and ``inputs`` may be functions of the bindings."""

@@ -27,7 +27,7 @@ def _copy_project(dest: Path) -> Path:
 
 
 def _changed_files(a: Path, b: Path) -> list[str]:
-    names = {p.relative_to(a).as_posix() for p in a.rglob("*.py")} | {p.relative_to(b).as_posix() for p in b.rglob("*.py")}
+    names = {p.relative_to(root).as_posix() for root in (a, b) for p in root.rglob("*.py")}
     return sorted(n for n in names if not (a / n).exists() or not (b / n).exists()
                   or (a / n).read_bytes() != (b / n).read_bytes())
 
@@ -39,7 +39,8 @@ def project(tmp_path_factory) -> Path:
     dag = root / "dags" / "sources.py"
     text = dag.read_text()
     assert text.count(DAG_LINE) == 1
-    text = text.replace("from stages.datasets import amass,", "from stages.datasets import mocap\nfrom stages.datasets import amass,")
+    text = text.replace("from stages.datasets import amass,",
+                        "from stages.datasets import mocap\nfrom stages.datasets import amass,")
     text = text.replace(DAG_LINE, "DATASETS = [mocap.DATASET, ntu.DATASET,")
     dag.write_text(text)
     return root
@@ -56,7 +57,8 @@ def mp(project: Path, *args: str, cwd: Path | None = None) -> subprocess.Complet
 def test_the_change_is_one_module_and_one_dag_line(project, tmp_path):
     original = _copy_project(tmp_path / "original")
     assert _changed_files(original, project) == ["dags/sources.py", "stages/datasets/mocap.py"]
-    old, new = (original / "dags/sources.py").read_text().splitlines(), (project / "dags/sources.py").read_text().splitlines()
+    old = (original / "dags/sources.py").read_text().splitlines()
+    new = (project / "dags/sources.py").read_text().splitlines()
     assert len(new) - len(old) == 1  # the import line; the dataset list line is edited in place
     assert sum(a != b for a, b in zip(old, [n for n in new if n != "from stages.datasets import mocap"])) == 1
 

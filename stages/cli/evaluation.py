@@ -16,7 +16,8 @@ import tempfile
 from pathlib import Path
 
 from stages.cli import InputError
-from stages.cli.eval_inputs import T2M_KINDS, write_bytes, protocol_params, resolve_dataset, resolve_evaluator, resolve_model, write_json
+from stages.cli.eval_inputs import (T2M_KINDS, protocol_params, resolve_dataset, resolve_evaluator, resolve_model,
+                                    write_bytes, write_json)
 
 def evaluate_action(args: argparse.Namespace, checkpoint: Path, model: dict, tmp: Path) -> tuple[dict, bytes]:
     """The metrics JSON and the length plot of a UM-CVAE / DSAG checkpoint."""

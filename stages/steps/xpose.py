@@ -420,3 +420,12 @@ def refinement_stages(prefix: str, sequence_stage: str) -> list:
     report = run_report.instance(f"{p}_report", inputs={"sequences": Input(sequence_stage),
                                                         "refined_clips": Input(refine_st.name)})
     return [batches, smooth_st, axes, refine_st, dsag, actor, report]
+
+
+def xpose_chain(prefix: str, sequence, inputs: dict, view) -> list:
+    """One dataset's Xpose stages: ``<prefix>_xpose_sequence`` (an instance of the family
+    ``sequence`` over ``inputs``), the shared refinement tail and the shards of ``view``."""
+    from stages.steps.shards import view_stages
+
+    seq = sequence.instance(f"{prefix}_xpose_sequence", inputs=inputs)
+    return [seq, *refinement_stages(prefix, seq.name), *view_stages(view)]
