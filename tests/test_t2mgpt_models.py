@@ -12,7 +12,8 @@ import math
 import pytest
 import torch
 
-from stages.models.summary import register, summarize
+from stages.cli import add_command
+from stages.models.summary import summarize
 from stages.models.t2mgpt_gpt import GPT_PRESETS, T2MGPT
 from stages.models.t2mgpt_vq import (VQ_PRESETS, VQVAE, QuantizeEMAReset, load_released,
                                      released_state_dict)
@@ -423,7 +424,7 @@ def test_load_released_rejects_wrong_names_and_shapes():
 
 def parse(argv):
     parser = argparse.ArgumentParser(prog="motionpipe")
-    register(parser.add_subparsers(dest="command"))
+    add_command(parser.add_subparsers(dest="command"), "models")
     return parser.parse_args(argv)
 
 
