@@ -1,6 +1,61 @@
-"""Distributed-training pieces shared by the trainers (T2M-GPT, UM-CVAE, DSAG)."""
+"""Distributed-training pieces shared by the trainers (T2M-GPT, UM-CVAE, DSAG): the process group
+(:func:`setup`, :func:`barrier`) and global-batch BatchNorm (:func:`sync_batchnorm`)."""
 
 from __future__ import annotations
+
+import atexit
+import os
+from dataclasses import dataclass
+
+
+@dataclass
+class Dist:
+    """This process's place in the run: rank, world size and torch device."""
+
+    rank: int = 0
+    world: int = 1
+    device: str = "cpu"
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def setup(device: str) -> Dist:
+    """This process's :class:`Dist`; when ``WORLD_SIZE`` > 1 (``torchrun``) the process group is
+    initialised here, once per process (``nccl`` on CUDA, ``gloo`` on CPU)."""
+    import torch
+    import torch.distributed as dist
+
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' requested but torch.cuda.is_available() is False")
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and dist.is_available() and not dist.is_initialized():
+        # once per process: a second init on torchrun's store could meet stale keys of the first
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+        atexit.register(_destroy_group)
+    if dist.is_available() and dist.is_initialized():
+        rank, world = dist.get_rank(), dist.get_world_size()
+    else:
+        rank, world = 0, 1
+    if device == "cuda" and world > 1:
+        local = int(os.environ.get("LOCAL_RANK", rank % max(1, torch.cuda.device_count())))
+        device = f"cuda:{local}"
+        torch.cuda.set_device(local)
+    return Dist(rank, world, device)
+
+
+def _destroy_group() -> None:
+    import torch.distributed as dist
+
+    if dist.is_initialized():
+        dist.destroy_process_group()
+
+
+def barrier(d: Dist) -> None:
+    if d.world > 1:
+        import torch.distributed as dist
+
+        dist.barrier()
 
 
 def sync_batchnorm(model) -> None:

@@ -11,13 +11,13 @@ batch), the length-code L1 unmasked. ``kl="constant"``: w_KL = 0.1 (the released
 ``"cyclic"``: 0 -> 0.1 linear ramps, 5 cycles per epoch, ramp ratio 0.6 (the paper / MUGL).
 Adam (lr 1.5e-2, weight decay 1e-3), StepLR(20 epochs, 0.5) stepped per epoch while epoch < 170.
 
-Determinism and resume follow :mod:`stages.training.t2mgpt`: the batch of step ``s`` is a pure function
-of (seed, s) and torch is re-seeded from (seed, step) before every step, so a resumed run continues
-the same curve. DDP as there (``find_unused_parameters``: the released layout has unused modules),
-and W ranks compute what one process computes on the same global batch: the BatchNorms normalise with
-global-batch statistics (:func:`stages.training.distributed.sync_batchnorm`), the masked L1s divide by the global mask count
-(``dsag_loss(count=...)``) and the reparameterisation noise is rank ``r``'s rows of the step's global
-draw (:class:`_Noised`).
+Runs on :mod:`stages.training.harness` (seeding, resume, DDP, checkpoints, metrics): the batch of
+step ``s`` is a pure function of (seed, s) and torch is re-seeded from (seed, step) before every step,
+so a resumed run continues the same curve. DDP with ``find_unused_parameters`` (the released layout
+has unused modules), and W ranks compute what one process computes on the same global batch: the
+BatchNorms normalise with global-batch statistics (:func:`stages.training.distributed.sync_batchnorm`),
+the masked L1s divide by the global mask count (``dsag_loss(count=...)``) and the reparameterisation
+noise is rank ``r``'s rows of the step's global draw (:class:`_Noised`).
 """
 
 from __future__ import annotations
@@ -25,17 +25,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import random
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from stages.training.checkpoint import rng_state, save_checkpoint, set_rng_state
-from stages.training.t2mgpt import (LAST, METRICS, RUN, TrainResult, _barrier, _Metrics, _Progress, rank_mean,
-                                    _seed64, _setup, _StepBatches, _StepSampler)
+from stages.training import distributed
+from stages.training.harness import Job, StepBatches, StepSampler, TrainResult, resolve_run, run
 
 KIND = "dsag"
 LEG_JOINTS = (1, 2, 4, 5, 7, 8, 10, 11)  # pose.py loss_function `leg` (§2.3)
@@ -208,9 +205,8 @@ def load_dsag_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> 
 
     return load_checkpoint(path, map_location, kind=KIND)
 
-def _resolve(preset: str, explicit: dict, out: Path, resume: bool, seed: int) -> tuple[dict, dict | None]:
-    from stages.training.t2mgpt import resolve_run
 
+def _resolve(preset: str, explicit: dict, out: Path, resume: bool, seed: int) -> tuple[dict, dict | None]:
     return resolve_run(DSAG_TRAIN_PRESETS, preset, explicit, out, resume, KIND, seed, cadence=_CADENCE)
 
 
@@ -275,108 +271,53 @@ def train_dsag(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str
     B = int(train["batch_size"])
     per_epoch = max(1, len(ds) // B)
     total = int(train["max_steps"]) if train.get("max_steps") else int(train["epochs"]) * per_epoch
-    d = _setup(device)
-    if B % d.world:
-        raise ValueError(f"batch_size {B} is not divisible by the {d.world} ranks")
-    out.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(seed)
-    random.seed(seed)
-    np.random.seed(seed % (1 << 32))
-    model = build_dsag(cfg).to(d.device)
-    if ckpt is not None and config_from_dict(ckpt["config"]) != cfg:
-        raise ValueError(f"{out / LAST}: model config {ckpt['config']} differs from {config}")
-    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=float(train["lr"]),
-                                 weight_decay=float(train["weight_decay"]))
-    step_epochs, gamma, stop_epoch = int(train["lr_step_epochs"]), float(train["lr_gamma"]), int(train["lr_stop_epoch"])
-    scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda s: lr_factor(s, per_epoch, step_epochs, gamma, stop_epoch))
-    start = 0
-    if ckpt is not None:
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        scheduler.load_state_dict(ckpt["scheduler"])
-        start = int(ckpt["step"])
-        set_rng_state(ckpt["rng"])
-    net, mask_count = _noised(model), None
+    d = distributed.setup(device)
+    rows = slice(d.rank * (B // d.world), (d.rank + 1) * (B // d.world))  # this rank's rows of the global batch
+    mask_count = None
     if d.world > 1:
         import torch.distributed as dist
-        from torch.nn.parallel import DistributedDataParallel
-
-        from stages.training.distributed import sync_batchnorm
-
-        sync_batchnorm(model)
 
         def mask_count(local):  # the mean mask count over ranks (a constant: no gradient)
             total = local.clone()
             dist.all_reduce(total)
             return total / d.world
 
-        # ranks hold identical buffers by construction (global-batch BatchNorm): no buffer broadcast
-        ids = [torch.device(d.device).index] if d.device.startswith("cuda") else None
-        net = DistributedDataParallel(net, device_ids=ids, find_unused_parameters=True, broadcast_buffers=False)
-    extra = {"rest": first["mean_pose"].float(), "view_rot": first["rot6d"][0, 0, 0].float(),
-             "label_space": json.dumps(space, sort_keys=True), "steps_per_epoch": per_epoch}
-    if d.main:
-        run = {"kind": KIND, "preset": preset, "config": config, "train": train, "seed": seed, "world_size": d.world,
-               "clips": len(ds), "steps_per_epoch": per_epoch, "max_steps": total, "leg_classes": list(legs)}
-        (out / RUN).write_text(json.dumps(run, indent=1, sort_keys=True) + "\n")
-    metrics = _Metrics(out, d.main, start if ckpt is not None else None, tensorboard)
-    bar = _Progress(progress and d.main, KIND, start, total)
-    log_every_, save_every_ = max(1, int(train["log_every"])), max(1, int(train["save_every"]))
+    def optimizer(model):
+        return torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=float(train["lr"]),
+                                weight_decay=float(train["weight_decay"]))
 
-    def save(step: int) -> None:
-        if d.main:
-            save_checkpoint(out / LAST, {"kind": KIND, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                                         "scheduler": scheduler.state_dict(), "step": step, "config": config,
-                                         "preset": preset, "train": train, "seed": seed, "rng": rng_state(),
-                                         "best_val": None, "val_loss": None, "world_size": d.world, **extra})
+    def scheduler(opt):  # StepLR per epoch while epoch < lr_stop_epoch
+        step_epochs, gamma, stop = int(train["lr_step_epochs"]), float(train["lr_gamma"]), int(train["lr_stop_epoch"])
+        return torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, per_epoch, step_epochs, gamma, stop))
 
-    def batches() -> Iterator:
+    def batches(start: int, stop: int) -> Iterator:
         from torch.utils.data import DataLoader
 
-        order = _StepBatches(len(ds), B, seed, d.rank, d.world)
-        return iter(DataLoader(_Items(ds), batch_sampler=_StepSampler(order, start, total), collate_fn=_as_list,
-                               num_workers=num_workers))
+        order = StepBatches(len(ds), B, seed, d.rank, d.world)
+        for samples in DataLoader(_Items(ds), batch_sampler=StepSampler(order, start, stop), collate_fn=_as_list,
+                                  num_workers=num_workers):
+            yield prepare_batch(samples, cfg.num_classes, legs, d.device)
 
-    sums: dict[str, Any] = {}
-    count, tick, tick_step = 0, time.perf_counter(), start
-    try:
-        it = batches()
-        for step in range(start, total):
-            b = prepare_batch(next(it), cfg.num_classes, legs, d.device)
-            # the global batch's noise (one draw per step, as one process draws it), this rank's rows
-            torch.manual_seed(_seed64(seed, step, 0, "torch"))
-            eps = torch.randn(B, cfg.latent_dim)[d.rank * (B // d.world):(d.rank + 1) * (B // d.world)]
-            net.train()
-            lr_now = optimizer.param_groups[0]["lr"]
-            w = kl_weight(step, per_epoch, train["kl"], float(train["kl_weight"]), int(train["kl_cycles"]),
-                          float(train["kl_ratio"]))
-            loss, parts = dsag_loss(_forward(net, b, eps.to(d.device)), b, parents, w, mask_count)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            scheduler.step()
-            for k, v in parts.items():
-                sums[k] = sums[k] + v if k in sums else v.clone()
-            count += 1
-            done = step + 1
-            if done % log_every_ == 0 or done == total:
-                values = rank_mean(sums, count, d.world, device=d.device)
-                now = time.perf_counter()
-                speed = (done - tick_step) / max(now - tick, 1e-9)
-                metrics.write({"step": done, "split": "train", "lr": lr_now, "it_s": speed,
-                               "epoch": step // per_epoch, **values})
-                bar.update(done, values.get("loss"), speed)
-                sums, count, tick, tick_step = {}, 0, now, done
-            else:
-                bar.update(done)
-            if done % save_every_ == 0 or done == total:
-                save(done)
-                _barrier(d)
-    finally:
-        bar.close()
-        metrics.close()
-    return TrainResult(out_dir=out, steps=max(start, total), last=out / LAST, best=None, metrics=out / METRICS)
+    def step(net, b: dict, step: int):
+        # the global batch's noise (one draw per step, as one process draws it), this rank's rows
+        eps = torch.randn(B, cfg.latent_dim)[rows]
+        w = kl_weight(step, per_epoch, train["kl"], float(train["kl_weight"]), int(train["kl_cycles"]),
+                      float(train["kl_ratio"]))
+        return dsag_loss(_forward(net, b, eps.to(d.device)), b, parents, w, mask_count)
+
+    def before_ddp(model) -> None:
+        from stages.training.distributed import sync_batchnorm
+
+        sync_batchnorm(model)
+
+    extra = {"rest": first["mean_pose"].float(), "view_rot": first["rot6d"][0, 0, 0].float(),
+             "label_space": json.dumps(space, sort_keys=True), "steps_per_epoch": per_epoch}
+    run_info = {"clips": len(ds), "steps_per_epoch": per_epoch, "max_steps": total, "leg_classes": list(legs)}
+    return run(Job(KIND, out, preset, seed, train, d, total, lambda: (build_dsag(cfg), config), optimizer, batches,
+                   step, scheduler=scheduler, resume_from=ckpt, same_config=lambda c: config_from_dict(c) == cfg,
+                   net=_noised, before_ddp=before_ddp, find_unused=True, log_every=max(1, int(train["log_every"])),
+                   save_every=max(1, int(train["save_every"])), log_fields=lambda step: {"epoch": step // per_epoch},
+                   run_info=run_info, extra=extra, progress=progress, tensorboard=tensorboard))
 
 
 # -- sampling --------------------------------------------------------------------------------------------

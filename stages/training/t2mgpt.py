@@ -6,39 +6,31 @@ with at least 64 frames, z-normalised with the feat_bias statistics (``t2m_mean`
 sees code sequences + End + Pad (to ``block_size``) with corrupted inputs (``pkeep``) and a caption
 feature from a :mod:`~stages.training.text_encoders` encoder.
 
-Determinism: the batch of step ``s`` is a pure function of (seed, s): clip order = concatenated
-per-epoch permutations drawn from (seed, epoch), global batch ``s`` = stream positions ``[s B, (s+1) B)``,
-window crops keyed by (seed, epoch, sample). Torch's RNG (dropout, codebook noise) is re-seeded from
-(seed, step) before every step. So a resumed run continues the same loss curve and any number of
-DDP ranks sees the same global batches: rank ``r`` of ``W`` takes rows ``[r B/W, (r+1) B/W)``.
+Both run on :mod:`stages.training.harness` (seeding, resume, DDP, checkpoints, metrics). Determinism:
+the batch of step ``s`` is a pure function of (seed, s) (:class:`~stages.training.harness.StepBatches`),
+window crops keyed by (seed, epoch, sample); torch's RNG (dropout, codebook noise) is re-seeded from
+(seed, step) before every step.
 
-Distributed: when ``torch.distributed`` is initialised (or ``WORLD_SIZE`` > 1, as ``torchrun`` sets;
-then it is initialised here with ``gloo`` on CPU, ``nccl`` on CUDA) the model is wrapped in
-``DistributedDataParallel``; the VQ quantizer's codebook initialisation and EMA update see the whole
-global batch (all-gathered), so W ranks compute what one process computes. Only rank 0 writes.
+Distributed: the VQ quantizer's codebook initialisation and EMA update see the whole global batch
+(all-gathered, :func:`_sync_quantizer`), so W ranks compute what one process computes.
 """
 
 from __future__ import annotations
 
-import atexit
 import dataclasses
-import hashlib
-import inspect
-import json
 import math
 import os
-import random
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from stages.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
-
-LAST, BEST, METRICS, RUN = "last.pt", "best.pt", "metrics.jsonl", "run.json"
+from stages.training import distributed
+from stages.training.checkpoint import load_checkpoint
+from stages.training.harness import (LAST, Job, StepBatches, StepSampler, TrainResult, resolve_run, run,
+                                    seed64)
 
 # Training presets. "paper": the README runs (humanml3d_t2mgpt.md §5.5, §5.6). The VQ warm-up is
 # counted in max_steps (1,000 + 300,000); milestones count the steps after the warm-up.
@@ -60,118 +52,12 @@ GPT_TRAIN_PRESETS: dict[str, dict[str, Any]] = {
              "milestones": (2000,), "gamma": 0.05, "max_steps": 300, "pkeep": 0.5, "edge_drop": True,
              "log_every": 10, "val_every": 100, "save_every": 100, "val_batch_size": 128},
 }
-# set on resume from the command line without conflicting with the checkpoint
-_CADENCE = ("max_steps", "log_every", "val_every", "save_every")
 CODES_VIEW = "t2m_codes"
+__all__ = ["CODES_VIEW", "GPT_TRAIN_PRESETS", "VQ_TRAIN_PRESETS", "TrainResult", "tokenize", "tokenize_batch",
+           "train_gpt", "train_vq", "write_code_shards"]
 
 
-@dataclass
-class TrainResult:
-    out_dir: Path
-    steps: int
-    last: Path
-    best: Path | None
-    metrics: Path
-
-
-# -- seeds, order, distributed ------------------------------------------------------------------------
-
-def _seed64(*parts: Any) -> int:
-    """A 63-bit seed from any values: the same in every process (BLAKE2b of their repr)."""
-    digest = hashlib.blake2b(repr(parts).encode(), digest_size=8, person=b"motionpipe-seed").digest()
-    return int.from_bytes(digest, "little") >> 1
-
-
-class _StepBatches:
-    """Which samples step ``s`` uses: positions ``[s B, (s+1) B)`` of the concatenated per-epoch
-    permutations of ``n`` samples; this rank's part is rows ``[r B/W, (r+1) B/W)``."""
-
-    def __init__(self, n: int, batch: int, seed: int, rank: int = 0, world: int = 1):
-        self.n, self.batch, self.seed, self.rank, self.world = n, batch, seed, rank, world
-        self.local = batch // world
-        self._perms: dict[int, np.ndarray] = {}
-
-    def _perm(self, epoch: int) -> np.ndarray:
-        perm = self._perms.get(epoch)
-        if perm is None:
-            if len(self._perms) > 4:
-                self._perms.clear()
-            perm = self._perms[epoch] = np.random.default_rng([self.seed, epoch, 0x5EED]).permutation(self.n)
-        return perm
-
-    def global_items(self, step: int) -> list[tuple[int, int]]:
-        return self._items(step * self.batch, self.batch)
-
-    def local_items(self, step: int) -> list[tuple[int, int]]:
-        return self._items(step * self.batch + self.rank * self.local, self.local)
-
-    def _items(self, first: int, count: int) -> list[tuple[int, int]]:
-        out = []
-        for p in range(first, first + count):
-            epoch, within = divmod(p, self.n)
-            out.append((epoch, int(self._perm(epoch)[within])))
-        return out
-
-
-class _StepSampler:
-    """A DataLoader batch sampler: the local items of steps ``start .. stop-1``."""
-
-    def __init__(self, batches: _StepBatches, start: int, stop: int):
-        self.batches, self.start, self.stop = batches, start, stop
-
-    def __iter__(self):
-        for step in range(self.start, self.stop):
-            yield self.batches.local_items(step)
-
-    def __len__(self) -> int:
-        return max(0, self.stop - self.start)
-
-
-@dataclass
-class _Dist:
-    rank: int = 0
-    world: int = 1
-    device: str = "cpu"
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-
-def _setup(device: str) -> _Dist:
-    import torch
-    import torch.distributed as dist
-
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError("device 'cuda' requested but torch.cuda.is_available() is False")
-    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and dist.is_available() and not dist.is_initialized():
-        # once per process: a second init on torchrun's store could meet stale keys of the first
-        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
-        atexit.register(_destroy_group)
-    if dist.is_available() and dist.is_initialized():
-        rank, world = dist.get_rank(), dist.get_world_size()
-    else:
-        rank, world = 0, 1
-    if device == "cuda" and world > 1:
-        local = int(os.environ.get("LOCAL_RANK", rank % max(1, torch.cuda.device_count())))
-        device = f"cuda:{local}"
-        torch.cuda.set_device(local)
-    return _Dist(rank, world, device)
-
-
-def _destroy_group() -> None:
-    import torch.distributed as dist
-
-    if dist.is_initialized():
-        dist.destroy_process_group()
-
-
-def _barrier(d: _Dist) -> None:
-    if d.world > 1:
-        import torch.distributed as dist
-
-        dist.barrier()
-
+# -- distributed VQ ---------------------------------------------------------------------------------
 
 def _gather_rows(t):
     """Concatenate ``t`` of every rank along dim 0, in rank order (equal shapes)."""
@@ -203,259 +89,6 @@ def _sync_quantizer(quantizer) -> None:
             inside["update"] = False
 
     quantizer._first_vectors, quantizer._update = first_vectors, synced_update
-
-
-# -- logging ------------------------------------------------------------------------------------------
-
-class _Metrics:
-    """JSON lines (rank 0), plus TensorBoard scalars when ``torch.utils.tensorboard`` imports."""
-
-    def __init__(self, out: Path, main: bool, resume_step: int | None, tensorboard: bool):
-        self.path = out / METRICS
-        self.main = main
-        self.tb = None
-        if not main:
-            return
-        if resume_step is None:
-            self.path.write_text("")
-        else:  # drop entries written after the checkpoint we resume from
-            kept = []
-            if self.path.exists():
-                for line in self.path.read_text().splitlines():
-                    if line.strip() and json.loads(line).get("step", 0) <= resume_step:
-                        kept.append(line + "\n")
-            self.path.write_text("".join(kept))
-        if tensorboard:
-            try:
-                from torch.utils.tensorboard import SummaryWriter
-            except Exception:  # tensorboard is optional
-                SummaryWriter = None
-            if SummaryWriter is not None:
-                self.tb = SummaryWriter(str(out / "tb"))
-
-    def write(self, entry: dict) -> None:
-        if not self.main:
-            return
-        with open(self.path, "a") as f:
-            f.write(json.dumps(entry, sort_keys=True) + "\n")
-        if self.tb is not None:
-            for k, v in entry.items():
-                if isinstance(v, float) and k not in ("step",):
-                    self.tb.add_scalar(f"{entry.get('split', 'train')}/{k}", v, entry["step"])
-
-    def close(self) -> None:
-        if self.tb is not None:
-            self.tb.close()
-
-
-class _Progress:
-    """A rich progress bar with the loss and it/s (rank 0, ``enabled``)."""
-
-    def __init__(self, enabled: bool, title: str, start: int, total: int):
-        self.bar = None
-        if not enabled:
-            return
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self.bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                            TextColumn("loss {task.fields[loss]}"), TextColumn("{task.fields[speed]} it/s"),
-                            TimeRemainingColumn())
-        self.bar.start()
-        self.task = self.bar.add_task(title, total=total, completed=start, loss="-", speed="-")
-
-    def update(self, step: int, loss: float | None = None, speed: float | None = None) -> None:
-        if self.bar is None:
-            return
-        fields = {}
-        if loss is not None:
-            fields["loss"] = f"{loss:.4f}"
-        if speed is not None:
-            fields["speed"] = f"{speed:.2f}"
-        self.bar.update(self.task, completed=step, **fields)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
-
-
-# -- the shared loop ----------------------------------------------------------------------------------
-
-@dataclass
-class _Job:
-    kind: str                      # "t2mgpt-vq" | "t2mgpt-gpt"
-    out: Path
-    preset: str
-    train: dict                    # hyper-parameters (JSON-able), saved in the checkpoint
-    build: Callable[[], Any]       # -> (model, config dict); called after seeding
-    batches: Callable[[int, int], Iterator]      # (start, stop) -> local batches of those steps
-    step: Callable[[Any, Any, int], tuple]       # (model, batch, step) -> (loss, parts)
-    validate: Callable[[Any], dict] | None       # (unwrapped model) -> {"loss": ..., ...}
-    extra: dict                    # stored in the checkpoint (stats, text_encoder)
-    seed_per_rank: bool            # re-seed torch per (step, rank) (dropout) or per step only
-    find_unused: bool = False
-
-
-def resolve_run(presets: dict, preset: str, explicit: dict, out: Path, resume: bool, kind: str, seed: int,
-                cadence: tuple[str, ...] | None = None) -> tuple[dict, dict | None]:
-    """The run's hyper-parameters (preset + explicit values, or the checkpoint's on resume) and the
-    checkpoint to resume from (None for a fresh run); ``cadence``: the settings a resume may change
-    (default: steps, logging, validation and saving intervals). Shared by every trainer."""
-    if preset not in presets:
-        raise ValueError(f"preset must be one of {sorted(presets)}, not {preset!r}")
-    last = out / LAST
-    if last.exists() and not resume:
-        raise ValueError(f"{last}: a checkpoint exists; pass resume=True (--resume) or another output folder")
-    if resume and last.exists():
-        ckpt = load_checkpoint(last)
-        if ckpt["kind"] != kind:
-            raise ValueError(f"{last}: a {ckpt['kind']} checkpoint, cannot resume {kind}")
-        train = dict(ckpt["train"])
-        for k, v in explicit.items():
-            if v is None:
-                continue
-            if k in (_CADENCE if cadence is None else cadence):
-                train[k] = v
-            elif _plain(v) != _plain(train.get(k)):
-                raise ValueError(f"{last}: resuming with {k}={v!r}, the checkpoint was trained with "
-                                 f"{k}={train.get(k)!r}")
-        if ckpt["preset"] != preset:
-            raise ValueError(f"{last}: trained with preset {ckpt['preset']!r}, not {preset!r}")
-        if int(ckpt["seed"]) != int(seed):
-            raise ValueError(f"{last}: trained with seed {ckpt['seed']}, not {seed}")
-        return train, ckpt
-    train = {**presets[preset], **{k: v for k, v in explicit.items() if v is not None}}
-    return {k: _plain(v) for k, v in train.items()}, None
-
-
-def rank_mean(sums: dict, count: int, world: int, dtype=None, device=None) -> dict[str, float]:
-    """The logged loss parts: each summed part over ``count`` steps, averaged, then averaged over
-    the ranks (all-reduce) when ``world > 1``. Shared by every trainer."""
-    import torch
-
-    names = sorted(sums)
-    vec = torch.stack([(sums[k].float() if dtype is None else sums[k].to(dtype)).to(device or sums[k].device)
-                       for k in names]) / count
-    if world > 1:
-        import torch.distributed as dist
-
-        dist.all_reduce(vec)
-        vec /= world
-    return dict(zip(names, vec.tolist()))
-
-
-def _plain(v: Any) -> Any:
-    return list(_plain(x) for x in v) if isinstance(v, (list, tuple)) else v
-
-
-def _run_on(job: _Job, d: _Dist, *, seed: int, max_steps: int, progress: bool, tensorboard: bool) -> TrainResult:
-    import torch
-
-    from stages.training.schedules import warmup_multistep
-
-    out, train = job.out, job.train
-    if train["batch_size"] % d.world:
-        raise ValueError(f"batch_size {train['batch_size']} is not divisible by the {d.world} ranks")
-    out.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(seed)
-    random.seed(seed)
-    np.random.seed(seed % (1 << 32))
-    model, config = job.build()
-    model.to(d.device)
-    params = [p for p in model.parameters() if p.requires_grad]
-    optimizer = torch.optim.AdamW(params, lr=train["lr"], betas=tuple(train["betas"]),
-                                  weight_decay=train["weight_decay"])
-    scheduler = warmup_multistep(optimizer, train["warmup"], train["milestones"], train["gamma"])
-    ckpt = job.extra.pop("_resume", None)
-    start, best_val = 0, None
-    if ckpt is not None:
-        if ckpt["config"] != config:
-            raise ValueError(f"{out / LAST}: model config {ckpt['config']} differs from {config}")
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        scheduler.load_state_dict(ckpt["scheduler"])
-        start, best_val = int(ckpt["step"]), ckpt.get("best_val")
-        set_rng_state(ckpt["rng"])
-    net = model
-    if d.world > 1:
-        from torch.nn.parallel import DistributedDataParallel
-
-        if job.kind == "t2mgpt-vq":
-            _sync_quantizer(model.quantizer)
-        # ranks hold identical buffers by construction (the quantizer sees the global batch): no syncing
-        known = inspect.signature(DistributedDataParallel).parameters
-        sync = "forward_sync_buffers" if "forward_sync_buffers" in known else "broadcast_buffers"
-        ids = [torch.device(d.device).index] if d.device.startswith("cuda") else None
-        net = DistributedDataParallel(model, device_ids=ids, find_unused_parameters=job.find_unused, **{sync: False})
-    if d.main:
-        run = {"kind": job.kind, "preset": job.preset, "config": config, "train": train, "seed": seed,
-               "world_size": d.world, "text_encoder": job.extra.get("text_encoder")}
-        (out / RUN).write_text(json.dumps(run, indent=1, sort_keys=True) + "\n")
-    metrics = _Metrics(out, d.main, start if ckpt is not None else None, tensorboard)
-    bar = _Progress(progress and d.main, job.kind, start, max_steps)
-    log_every, val_every, save_every = (max(1, int(train[k])) for k in ("log_every", "val_every", "save_every"))
-
-    def save(step: int, val_loss: float | None, best: bool) -> None:
-        if not d.main:
-            return
-        state = {"kind": job.kind, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                 "scheduler": scheduler.state_dict(), "step": step, "config": config, "preset": job.preset,
-                 "train": train, "seed": seed, "rng": rng_state(), "best_val": best_val, "val_loss": val_loss,
-                 "world_size": d.world, **job.extra}
-        save_checkpoint(out / LAST, state)
-        if best:
-            save_checkpoint(out / BEST, state)
-
-    sums: dict[str, Any] = {}
-    count, tick, tick_step, last_val = 0, time.perf_counter(), start, None
-    try:
-        batches = job.batches(start, max_steps)
-        for step in range(start, max_steps):
-            batch = next(batches)
-            torch.manual_seed(_seed64(seed, step, d.rank if job.seed_per_rank else 0, "torch"))
-            net.train()
-            lr = optimizer.param_groups[0]["lr"]
-            loss, parts = job.step(net, batch, step)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            scheduler.step()
-            for k, v in parts.items():
-                sums[k] = sums[k] + v if k in sums else v.clone()
-            count += 1
-            done = step + 1
-            if done % log_every == 0 or done == max_steps:
-                values = rank_mean(sums, count, d.world)
-                now = time.perf_counter()
-                speed = (done - tick_step) / max(now - tick, 1e-9)
-                metrics.write({"step": done, "split": "train", "lr": lr, "it_s": speed, **values})
-                bar.update(done, values.get("loss"), speed)
-                sums, count, tick, tick_step = {}, 0, now, done
-            else:
-                bar.update(done)
-            is_val = job.validate is not None and (done % val_every == 0 or done == max_steps)
-            is_save = done % save_every == 0 or done == max_steps or is_val
-            if is_val:
-                improved = False
-                if d.main:
-                    model.eval()
-                    with torch.no_grad():
-                        val = job.validate(model)
-                    last_val = val["loss"]
-                    improved = best_val is None or last_val < best_val
-                    if improved:
-                        best_val = last_val
-                    metrics.write({"step": done, "split": "val", **val})
-                save(done, last_val, improved)
-            elif is_save:
-                save(done, last_val, False)
-            if is_save:
-                _barrier(d)
-    finally:
-        bar.close()
-        metrics.close()
-    best = out / BEST
-    return TrainResult(out_dir=out, steps=max(start, max_steps), last=out / LAST,
-                       best=best if best.exists() else None, metrics=out / METRICS)
 
 
 # -- VQ-VAE -------------------------------------------------------------------------------------------
@@ -536,7 +169,7 @@ def train_vq(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str =
     if train.get("model_overrides"):
         cfg = dataclasses.replace(cfg, **train["model_overrides"])
     losses = {k: train[k] for k in ("recons", "aux_dims", "aux_weight", "commit_weight")}
-    holder: dict[str, Any] = {}
+    d = distributed.setup(device)
 
     def build():
         return VQVAE(cfg), dataclasses.asdict(cfg)
@@ -544,20 +177,19 @@ def train_vq(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str =
     def batches(start: int, stop: int) -> Iterator:
         from torch.utils.data import DataLoader
 
-        d = holder["dist"]
-        order = _StepBatches(len(ds), int(train["batch_size"]), seed, d.rank, d.world)
-        loader = DataLoader(_Windows(ds), batch_sampler=_StepSampler(order, start, stop), collate_fn=_stack,
+        order = StepBatches(len(ds), int(train["batch_size"]), seed, d.rank, d.world)
+        loader = DataLoader(_Windows(ds), batch_sampler=StepSampler(order, start, stop), collate_fn=_stack,
                             num_workers=num_workers, pin_memory=d.device.startswith("cuda"))
         return iter(loader)
 
     def step(net, batch, _step):
-        x = batch.to(holder["dist"].device, non_blocking=True)
+        x = batch.to(d.device, non_blocking=True)
         pred, commit, perplexity = net(x)
         loss, parts = vq_loss(pred, x, commit, **losses)
         return loss, {**parts, "perplexity": perplexity.detach()}
 
     def validate(model) -> dict:
-        device = holder["dist"].device
+        device = d.device
         n, sums = 0, {}
         vb = int(train["val_batch_size"])
         for first in range(0, len(val_ds), vb):
@@ -572,19 +204,29 @@ def train_vq(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str =
     extra = {"stats": {"mean": torch.from_numpy(np.asarray(stats[mean_name], np.float32)),
                        "std": torch.from_numpy(np.asarray(stats[std_name], np.float32)),
                        "names": [mean_name, std_name]}}
-    if ckpt is not None:
-        extra["_resume"] = ckpt
-    job = _Job("t2mgpt-vq", out, preset, train, build, batches, step, validate if val_ds is not None else None,
-               extra, seed_per_rank=False)
-    return _run_with(job, holder, seed=seed, device=device, max_steps=int(train["max_steps"]), progress=progress,
-                     tensorboard=tensorboard)
+    return run(_t2mgpt_job("t2mgpt-vq", out, preset, seed, train, d, build, batches, step,
+                           validate if val_ds is not None else None, ckpt, extra, {"text_encoder": None},
+                           before_ddp=lambda model: _sync_quantizer(model.quantizer), progress=progress,
+                           tensorboard=tensorboard))
 
 
-def _run_with(job: _Job, holder: dict, **kw) -> TrainResult:
-    """:func:`_run`, exposing the distributed context to the job's closures through ``holder``."""
-    d = _setup(kw.pop("device"))
-    holder["dist"] = d
-    return _run_on(job, d, **kw)
+def _t2mgpt_job(kind: str, out: Path, preset: str, seed: int, train: dict, d: distributed.Dist, build, batches,
+                step, validate, ckpt: dict | None, extra: dict, run_info: dict, **options) -> Job:
+    """The recipe both T2M-GPT models share: AdamW + warm-up/multi-step LR, validation, cadences."""
+    import torch
+
+    from stages.training.schedules import warmup_multistep
+
+    def optimizer(model):
+        params = [p for p in model.parameters() if p.requires_grad]
+        return torch.optim.AdamW(params, lr=train["lr"], betas=tuple(train["betas"]),
+                                 weight_decay=train["weight_decay"])
+
+    log_every, val_every, save_every = (max(1, int(train[k])) for k in ("log_every", "val_every", "save_every"))
+    return Job(kind, out, preset, seed, train, d, int(train["max_steps"]), build, optimizer, batches, step,
+               scheduler=lambda opt: warmup_multistep(opt, train["warmup"], train["milestones"], train["gamma"]),
+               validate=validate, resume_from=ckpt, log_every=log_every, val_every=val_every,
+               save_every=save_every, extra=extra, run_info=run_info, **options)
 
 
 # -- tokenisation -------------------------------------------------------------------------------------
@@ -772,7 +414,7 @@ def train_gpt(code_shards: str | os.PathLike, out: str | os.PathLike, *, preset:
         if top >= cfg.num_vq or min(int(c.min()) for c in which.codes) < 0:
             raise ValueError(f"{root}: code ids up to {top} do not fit num_vq={cfg.num_vq}")
     text_list = sorted(texts, key=texts.get)
-    holder: dict[str, Any] = {}
+    holder: dict[str, Any] = {}  # the caption features, encoded in build()
     block, end_id, pad_id = cfg.block_size, cfg.num_vq, cfg.num_vq + 1
     B = int(train["batch_size"])
     train_pkeep = float(train["pkeep"])
@@ -788,8 +430,7 @@ def train_gpt(code_shards: str | os.PathLike, out: str | os.PathLike, *, preset:
         return tgt, lengths
 
     def batches(start: int, stop: int) -> Iterator:
-        d = holder["dist"]
-        order = _StepBatches(len(items.codes), B, seed)  # the global batch; rows sliced per rank below
+        order = StepBatches(len(items.codes), B, seed)  # the global batch; rows sliced per rank below
         lo, hi = d.rank * (B // d.world), (d.rank + 1) * (B // d.world)
         for s in range(start, stop):
             rng = np.random.default_rng([seed, s, 0x6B7])
@@ -804,19 +445,19 @@ def train_gpt(code_shards: str | os.PathLike, out: str | os.PathLike, *, preset:
                     c = c[:-1] if u_side[r] < 0.5 else c[1:]
                 seqs.append(c)
             tgt, lengths = targets(seqs)
-            gen = torch.Generator().manual_seed(_seed64(seed, s, "corrupt"))
+            gen = torch.Generator().manual_seed(seed64(seed, s, "corrupt"))
             inputs = corrupt_codes(torch.from_numpy(tgt[:, :-1]), train_pkeep, cfg.num_vq, gen)
             yield (inputs[lo:hi], torch.from_numpy(tgt[lo:hi]), torch.from_numpy(lengths[lo:hi]),
                    torch.as_tensor(text_ids[lo:hi], dtype=torch.long))
 
     def step(net, batch, _step):
-        dev = holder["dist"].device
+        dev = d.device
         inputs, tgt, lengths, text_ids = (t.to(dev, non_blocking=True) for t in batch)
         logits = net(inputs, holder["features"][text_ids])
         return gpt_loss(logits, tgt, lengths)
 
     def validate(model) -> dict:
-        dev = holder["dist"].device
+        dev = d.device
         n, loss_sum, acc_sum = 0, 0.0, 0.0
         vb = int(train["val_batch_size"])
         for first in range(0, len(val_items.codes), vb):
@@ -832,13 +473,13 @@ def train_gpt(code_shards: str | os.PathLike, out: str | os.PathLike, *, preset:
         return {"loss": loss_sum / n, "acc": acc_sum / n, "samples": n}
 
     extra: dict[str, Any] = {}
+    run_info: dict[str, Any] = {}
 
     def build():
-        d = holder["dist"]
         encoder = make_text_encoder(train["text_encoder"], dim=cfg.clip_dim, weights=text_encoder_weights,
                                     device=d.device)
         model_cfg = cfg if encoder.dim == cfg.clip_dim else dataclasses.replace(cfg, clip_dim=encoder.dim)
-        extra["text_encoder"] = encoder.describe()
+        extra["text_encoder"] = run_info["text_encoder"] = encoder.describe()
         if ckpt is not None and ckpt.get("text_encoder") != extra["text_encoder"]:
             raise ValueError(f"{out / LAST}: trained with text encoder {ckpt.get('text_encoder')}, "
                              f"not {extra['text_encoder']}")
@@ -846,10 +487,8 @@ def train_gpt(code_shards: str | os.PathLike, out: str | os.PathLike, *, preset:
         holder["features"] = encode_cached(encoder, text_list, cache if d.main else None).to(d.device)
         return T2MGPT(model_cfg), dataclasses.asdict(model_cfg)
 
-    if ckpt is not None:
-        extra["_resume"] = ckpt
-    job = _Job("t2mgpt-gpt", out, preset, train, build, batches, step, validate if val_items else None, extra,
-               seed_per_rank=True, find_unused=True)
     out.mkdir(parents=True, exist_ok=True)
-    return _run_with(job, holder, seed=seed, device=device, max_steps=int(train["max_steps"]), progress=progress,
-                     tensorboard=tensorboard)
+    d = distributed.setup(device)
+    return run(_t2mgpt_job("t2mgpt-gpt", out, preset, seed, train, d, build, batches, step,
+                           validate if val_items else None, ckpt, extra, run_info, seed_per_rank=True,
+                           find_unused=True, progress=progress, tensorboard=tensorboard))

@@ -17,12 +17,13 @@ FiLM bank (§3.4): after training (and at every checkpoint) the gamma, beta of u
 stored with the checkpoint. Generation draws z ~ N(0, I) and a bank row of the requested class (or
 mixes two rows with weights (w_a, w_b)).
 
-Determinism: the batch of step ``s`` is a pure function of (seed, s) (per-epoch permutations,
-:class:`stages.training.t2mgpt._StepBatches`), the reparameterisation noise of step ``s`` is drawn for
+Runs on :mod:`stages.training.harness` (seeding, resume, DDP, checkpoints, metrics). Determinism:
+the batch of step ``s`` is a pure function of (seed, s) (per-epoch permutations,
+:class:`stages.training.harness.StepBatches`), the reparameterisation noise of step ``s`` is drawn for
 the whole global batch from (seed, s), and torch's RNG (dropout) is re-seeded from (seed, s, rank)
 before every step, so a resumed run equals an uninterrupted one.
 
-Distributed as :mod:`stages.training.t2mgpt` (``torchrun``: ``_setup`` initialises ``gloo`` / ``nccl``):
+Distributed (``torchrun``: :func:`stages.training.distributed.setup` initialises ``gloo`` / ``nccl``):
 rank ``r`` of ``W`` takes rows ``[r B/W, (r+1) B/W)`` of the global batch and its rows of the noise;
 the model runs in ``DistributedDataParallel`` (``find_unused_parameters``: the released layout has
 unused parameters); BatchNorm statistics are summed over the ranks (so every rank normalises with the
@@ -34,18 +35,15 @@ global batch's statistics and holds the same running buffers); the summed KL is 
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
-import random
-import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from stages.training.checkpoint import rng_state, save_checkpoint
-from stages.training.t2mgpt import (BEST, LAST, METRICS, RUN, TrainResult, _barrier, _Metrics, _Progress, _seed64,
-                                    _setup, _StepBatches, rank_mean)
+from stages.training import distributed
+from stages.training.harness import Job, StepBatches, TrainResult, resolve_run, run, seed64
 
 KIND = "umcvae"
 BANK_SIZE = 60
@@ -154,7 +152,7 @@ def film_bank(model, clips: ActorClips, *, per_class: int = BANK_SIZE, seed: int
     model.eval()
     gammas, betas = [], []
     state = torch.get_rng_state()
-    torch.manual_seed(_seed64(seed, "bank"))
+    torch.manual_seed(seed64(seed, "bank"))
     try:
         with torch.no_grad():
             for first in range(0, len(rows), batch_size):
@@ -200,8 +198,6 @@ def model_from_checkpoint(ckpt: dict, device: str = "cpu"):
 # -- training -----------------------------------------------------------------------------------------
 
 def _resolve(preset: str, explicit: dict, out: Path, resume: bool, seed: int) -> tuple[dict, dict | None]:
-    from stages.training.t2mgpt import resolve_run
-
     return resolve_run(TRAIN_PRESETS, preset, explicit, out, resume, KIND, seed, cadence=_CADENCE)
 
 
@@ -241,88 +237,40 @@ def train_umcvae(shards: str | os.PathLike, out: str | os.PathLike, *, preset: s
     out.mkdir(parents=True, exist_ok=True)
 
     B = int(train["batch_size"])
-    d = _setup(device)
-    if B % d.world:
-        raise ValueError(f"batch_size {B} is not divisible by the {d.world} ranks")
-    torch.manual_seed(seed)
-    random.seed(seed)
-    np.random.seed(seed % (1 << 32))
-    model = UMCVAE(cfg).to(d.device)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=float(train["lr"]), weight_decay=float(train["weight_decay"]))
-    start = 0
-    if ckpt is not None:
-        if config_from_dict(ckpt["config"]) != cfg:
-            raise ValueError(f"{out / LAST}: model config {ckpt['config']} differs from {config}")
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        start = int(ckpt["step"])
-    net = _with_noise(model)
-    if d.world > 1:
-        from torch.nn.parallel import DistributedDataParallel
-
-        from stages.training.distributed import sync_batchnorm
-
-        sync_batchnorm(model)
-        ids = [torch.device(d.device).index] if d.device.startswith("cuda") else None
-        # ranks hold identical BN buffers by construction (global statistics): no broadcasting
-        net = DistributedDataParallel(net, device_ids=ids, find_unused_parameters=True, broadcast_buffers=False)
-    total = int(train["max_steps"])
-    if d.main:
-        (out / RUN).write_text(json.dumps({"kind": KIND, "preset": preset, "config": config, "train": train,
-                                           "seed": seed, "shards": str(shards), "world_size": d.world},
-                                          indent=1, sort_keys=True) + "\n")
-    metrics = _Metrics(out, d.main, start if ckpt is not None else None, tensorboard=False)
-    bar = _Progress(progress and d.main, KIND, start, total)
+    d = distributed.setup(device)
     weights = {k: train[k] for k in ("lambda_kl", "lambda_rc", "lambda_rcxyz", "vertstrans")}
-    order = _StepBatches(len(clips), B, seed, d.rank, d.world)
     lo, hi = d.rank * (B // d.world), (d.rank + 1) * (B // d.world)
 
-    def save(step: int) -> None:
-        if d.main:  # the bank: eval mode, no collectives, the same model on every rank
-            bank = film_bank(model, clips, per_class=int(train["bank_size"]), seed=seed)
-            save_checkpoint(out / LAST, {"kind": KIND, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                                         "step": step, "config": config, "preset": preset, "train": train, "seed": seed,
-                                         "rng": rng_state(), "bank": bank, "world_size": d.world})
-        _barrier(d)
+    def optimizer(model):
+        return torch.optim.AdamW(model.parameters(), lr=float(train["lr"]), weight_decay=float(train["weight_decay"]))
 
-    sums: dict[str, Any] = {}
-    count, tick, tick_step = 0, time.perf_counter(), start
-    try:
-        for step in range(start, total):
+    def batches(start: int, stop: int) -> Iterator:
+        order = StepBatches(len(clips), B, seed, d.rank, d.world)
+        for step in range(start, stop):
             items = order.local_items(step)
             x = torch.from_numpy(np.stack([clips.item(e, i) for e, i in items])).to(d.device)
             y = torch.from_numpy(clips.labels[[i for _, i in items]]).to(d.device)
-            noise = torch.randn(B, cfg.latent_dim, generator=torch.Generator().manual_seed(_seed64(seed, step, "z")))
-            torch.manual_seed(_seed64(seed, step, d.rank, "torch"))
-            net.train()
-            result = net(x, y, noise[lo:hi].to(d.device))
-            loss, parts = umcvae_loss(result, x, skeleton, world=d.world, **weights)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            for k, v in parts.items():
-                sums[k] = sums[k] + v if k in sums else v.clone()
-            count += 1
-            done = step + 1
-            if done % int(train["log_every"]) == 0 or done == total:
-                values = rank_mean(sums, count, d.world, dtype=torch.float64)
-                now = time.perf_counter()
-                speed = (done - tick_step) / max(now - tick, 1e-9)
-                metrics.write({"step": done, "split": "train", "lr": float(train["lr"]), "it_s": speed, **values})
-                bar.update(done, values["loss"], speed)
-                sums, count, tick, tick_step = {}, 0, now, done
-            else:
-                bar.update(done)
-            if done % int(train["save_every"]) == 0 or done == total:
-                save(done)
-        if ckpt is None and total == 0:
-            save(0)
-    finally:
-        bar.close()
-        metrics.close()
-    best = out / BEST
-    return TrainResult(out_dir=out, steps=max(start, total), last=out / LAST, best=best if best.exists() else None,
-                       metrics=out / METRICS)
+            yield x, y
+
+    def step(net, batch, step: int):
+        x, y = batch
+        noise = torch.randn(B, cfg.latent_dim, generator=torch.Generator().manual_seed(seed64(seed, step, "z")))
+        return umcvae_loss(net(x, y, noise[lo:hi].to(d.device)), x, skeleton, world=d.world, **weights)
+
+    def before_ddp(model) -> None:
+        from stages.training.distributed import sync_batchnorm
+
+        sync_batchnorm(model)
+
+    def film_bank_entry(model) -> dict:  # eval mode, no collectives, the same model on every rank
+        return {"bank": film_bank(model, clips, per_class=int(train["bank_size"]), seed=seed)}
+
+    return run(Job(KIND, out, preset, seed, train, d, int(train["max_steps"]), lambda: (UMCVAE(cfg), config),
+                   optimizer, batches, step, resume_from=ckpt, same_config=lambda c: config_from_dict(c) == cfg,
+                   net=_with_noise, before_ddp=before_ddp, find_unused=True, seed_per_rank=True,
+                   log_every=int(train["log_every"]), save_every=int(train["save_every"]),
+                   log_dtype=torch.float64, run_info={"shards": str(shards)}, snapshot=film_bank_entry,
+                   save_untrained=True, progress=progress))
 
 
 # -- distributed pieces ---------------------------------------------------------------------------------
