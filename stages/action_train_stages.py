@@ -14,6 +14,7 @@ import numpy as np
 
 from pipeline import notice
 from stages.train_stages import train_on_view
+from stages.training.harness import TrainParams
 
 
 def _untrained(shard_set: dict, kind: str) -> dict | None:
@@ -30,9 +31,7 @@ def _untrained(shard_set: dict, kind: str) -> dict | None:
 
 
 @dataclass(frozen=True)
-class UMCVAETrainParams:
-    preset: Literal["tiny", "paper"] = "tiny"
-    max_steps: int = 300
+class UMCVAETrainParams(TrainParams):
     batch_size: int = 16
     seed: int = 0
     lambda_kl: float = 1e-5  # 1e-5 HumanAct12, 1e-6 UESTC / BABEL (models_dsag_umcvae.md §3.3)
@@ -50,9 +49,7 @@ def train_umcvae_stage(shards: Any, shard_set: dict, params: UMCVAETrainParams) 
 
 
 @dataclass(frozen=True)
-class DSAGTrainParams:
-    preset: Literal["tiny", "paper"] = "tiny"
-    max_steps: int = 300
+class DSAGTrainParams(TrainParams):
     batch_size: int = 16
     seed: int = 0
     kl: Literal["constant", "cyclic"] = "constant"  # constant as released; cyclic as the paper says

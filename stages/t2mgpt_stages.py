@@ -16,6 +16,7 @@ import numpy as np
 
 from pipeline import Array, Json, Schema
 from stages.train_stages import CHECKPOINT, record_to_state, train_on_view
+from stages.training.harness import TrainParams
 
 __all__ = ["CHECKPOINT", "TOKENS", "record_to_state"]
 
@@ -23,11 +24,8 @@ TOKENS = Schema(name="t2mgpt_tokens", version="1", fields={"codes": Array("int64
 
 
 @dataclass(frozen=True)
-class VQTrainParams:
-    preset: Literal["tiny", "paper"] = "tiny"
-    max_steps: int = 300
-    batch_size: int = 32
-    seed: int = 123
+class VQTrainParams(TrainParams):
+    """The VQ-VAE stage's settings: the common ones (preset, max_steps, batch_size, seed)."""
 
 
 def train_vq_stage(shards: Any, shard_set: dict, params: VQTrainParams) -> dict:
@@ -73,11 +71,7 @@ def code_sample(tokens: dict) -> tuple[str, dict, dict] | None:
 
 
 @dataclass(frozen=True)
-class GPTTrainParams:
-    preset: Literal["tiny", "paper"] = "tiny"
-    max_steps: int = 300
-    batch_size: int = 32
-    seed: int = 123
+class GPTTrainParams(TrainParams):
     pkeep: float = 0.5
     text_encoder: Literal["hashing", "clip", "minilm"] = "hashing"
 
