@@ -313,8 +313,9 @@ def train_dsag(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str
     extra = {"rest": first["mean_pose"].float(), "view_rot": first["rot6d"][0, 0, 0].float(),
              "label_space": json.dumps(space, sort_keys=True), "steps_per_epoch": per_epoch}
     run_info = {"clips": len(ds), "steps_per_epoch": per_epoch, "max_steps": total, "leg_classes": list(legs)}
-    return run(Job(KIND, out, preset, seed, train, d, total, lambda: (build_dsag(cfg), config), optimizer, batches,
-                   step, scheduler=scheduler, resume_from=ckpt, same_config=lambda c: config_from_dict(c) == cfg,
+    return run(Job(kind=KIND, out=out, preset=preset, seed=seed, train=train, dist=d, max_steps=total,
+                   build=lambda: (build_dsag(cfg), config), optimizer=optimizer, scheduler=scheduler,
+                   batches=batches, step=step, resume_from=ckpt, same_config=lambda c: config_from_dict(c) == cfg,
                    net=_noised, before_ddp=before_ddp, find_unused=True, log_every=max(1, int(train["log_every"])),
                    save_every=max(1, int(train["save_every"])), log_fields=lambda step: {"epoch": step // per_epoch},
                    run_info=run_info, extra=extra, progress=progress, tensorboard=tensorboard))

@@ -265,8 +265,9 @@ class Job:
     log_dtype: Any = None                        # dtype of the logged means (None: float32)
     run_info: dict = field(default_factory=dict)  # more entries of run.json (read after build)
     extra: dict = field(default_factory=dict)    # more checkpoint entries (read at each save)
-    snapshot: Callable[[Any], dict] | None = None  # model -> checkpoint entries computed at each save,
-    #                                              in place of the validation record (best_val, val_loss)
+    # model -> checkpoint entries computed at each save (UM-CVAE's FiLM bank), in place of the
+    # validation record (best_val, val_loss)
+    snapshot: Callable[[Any], dict] | None = None
     save_untrained: bool = False                 # a fresh run of 0 steps saves the initial model
     progress: bool = True
     tensorboard: bool = False

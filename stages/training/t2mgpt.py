@@ -204,15 +204,16 @@ def train_vq(shards: str | os.PathLike, out: str | os.PathLike, *, preset: str =
     extra = {"stats": {"mean": torch.from_numpy(np.asarray(stats[mean_name], np.float32)),
                        "std": torch.from_numpy(np.asarray(stats[std_name], np.float32)),
                        "names": [mean_name, std_name]}}
-    return run(_t2mgpt_job("t2mgpt-vq", out, preset, seed, train, d, build, batches, step,
-                           validate if val_ds is not None else None, ckpt, extra, {"text_encoder": None},
+    return run(_t2mgpt_job(train, kind="t2mgpt-vq", out=out, preset=preset, seed=seed, dist=d, build=build,
+                           batches=batches, step=step, validate=validate if val_ds is not None else None,
+                           resume_from=ckpt, extra=extra, run_info={"text_encoder": None},
                            before_ddp=lambda model: _sync_quantizer(model.quantizer), progress=progress,
                            tensorboard=tensorboard))
 
 
-def _t2mgpt_job(kind: str, out: Path, preset: str, seed: int, train: dict, d: distributed.Dist, build, batches,
-                step, validate, ckpt: dict | None, extra: dict, run_info: dict, **options) -> Job:
-    """The recipe both T2M-GPT models share: AdamW + warm-up/multi-step LR, validation, cadences."""
+def _t2mgpt_job(train: dict, **fields: Any) -> Job:
+    """A :class:`~stages.training.harness.Job` with the recipe both T2M-GPT models share: AdamW,
+    warm-up + multi-step LR, and the steps and intervals of ``train``."""
     import torch
 
     from stages.training.schedules import warmup_multistep
@@ -222,11 +223,12 @@ def _t2mgpt_job(kind: str, out: Path, preset: str, seed: int, train: dict, d: di
         return torch.optim.AdamW(params, lr=train["lr"], betas=tuple(train["betas"]),
                                  weight_decay=train["weight_decay"])
 
+    def scheduler(opt):
+        return warmup_multistep(opt, train["warmup"], train["milestones"], train["gamma"])
+
     log_every, val_every, save_every = (max(1, int(train[k])) for k in ("log_every", "val_every", "save_every"))
-    return Job(kind, out, preset, seed, train, d, int(train["max_steps"]), build, optimizer, batches, step,
-               scheduler=lambda opt: warmup_multistep(opt, train["warmup"], train["milestones"], train["gamma"]),
-               validate=validate, resume_from=ckpt, log_every=log_every, val_every=val_every,
-               save_every=save_every, extra=extra, run_info=run_info, **options)
+    return Job(train=train, max_steps=int(train["max_steps"]), optimizer=optimizer, scheduler=scheduler,
+               log_every=log_every, val_every=val_every, save_every=save_every, **fields)
 
 
 # -- tokenisation -------------------------------------------------------------------------------------
@@ -414,7 +416,7 @@ def train_gpt(code_shards: str | os.PathLike, out: str | os.PathLike, *, preset:
         if top >= cfg.num_vq or min(int(c.min()) for c in which.codes) < 0:
             raise ValueError(f"{root}: code ids up to {top} do not fit num_vq={cfg.num_vq}")
     text_list = sorted(texts, key=texts.get)
-    holder: dict[str, Any] = {}  # the caption features, encoded in build()
+    holder: dict[str, Any] = {}  # "features": the captions' text features, encoded in build()
     block, end_id, pad_id = cfg.block_size, cfg.num_vq, cfg.num_vq + 1
     B = int(train["batch_size"])
     train_pkeep = float(train["pkeep"])
@@ -489,6 +491,7 @@ def train_gpt(code_shards: str | os.PathLike, out: str | os.PathLike, *, preset:
 
     out.mkdir(parents=True, exist_ok=True)
     d = distributed.setup(device)
-    return run(_t2mgpt_job("t2mgpt-gpt", out, preset, seed, train, d, build, batches, step,
-                           validate if val_items else None, ckpt, extra, run_info, seed_per_rank=True,
+    return run(_t2mgpt_job(train, kind="t2mgpt-gpt", out=out, preset=preset, seed=seed, dist=d, build=build,
+                           batches=batches, step=step, validate=validate if val_items else None,
+                           resume_from=ckpt, extra=extra, run_info=run_info, seed_per_rank=True,
                            find_unused=True, progress=progress, tensorboard=tensorboard))

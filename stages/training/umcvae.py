@@ -265,8 +265,9 @@ def train_umcvae(shards: str | os.PathLike, out: str | os.PathLike, *, preset: s
     def film_bank_entry(model) -> dict:  # eval mode, no collectives, the same model on every rank
         return {"bank": film_bank(model, clips, per_class=int(train["bank_size"]), seed=seed)}
 
-    return run(Job(KIND, out, preset, seed, train, d, int(train["max_steps"]), lambda: (UMCVAE(cfg), config),
-                   optimizer, batches, step, resume_from=ckpt, same_config=lambda c: config_from_dict(c) == cfg,
+    return run(Job(kind=KIND, out=out, preset=preset, seed=seed, train=train, dist=d,
+                   max_steps=int(train["max_steps"]), build=lambda: (UMCVAE(cfg), config), optimizer=optimizer,
+                   batches=batches, step=step, resume_from=ckpt, same_config=lambda c: config_from_dict(c) == cfg,
                    net=_with_noise, before_ddp=before_ddp, find_unused=True, seed_per_rank=True,
                    log_every=int(train["log_every"]), save_every=int(train["save_every"]),
                    log_dtype=torch.float64, run_info={"shards": str(shards)}, snapshot=film_bank_entry,
