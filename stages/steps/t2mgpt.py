@@ -16,17 +16,15 @@ import numpy as np
 
 from pipeline import Input, stage
 from schemas.training import CHECKPOINT, TOKENS
+from stages.training.harness import TrainParams
 from stages.training.records import record_to_state, train_on_view
 
 __all__ = ["CHECKPOINT", "TOKENS", "record_to_state"]
 
 
 @dataclass(frozen=True)
-class VQTrainParams:
-    preset: Literal["tiny", "paper"] = "tiny"
-    max_steps: int = 300
-    batch_size: int = 32
-    seed: int = 123
+class VQTrainParams(TrainParams):
+    """The VQ-VAE stage's settings: the common ones (preset, max_steps, batch_size, seed)."""
 
 
 @stage(name="t2mgpt_vq", version="1", inputs={"shards": Input("hml263_shards"), "shard_set": Input("hml263_shard_set")},
@@ -78,11 +76,7 @@ def code_sample(tokens: dict) -> tuple[str, dict, dict] | None:
 
 
 @dataclass(frozen=True)
-class GPTTrainParams:
-    preset: Literal["tiny", "paper"] = "tiny"
-    max_steps: int = 300
-    batch_size: int = 32
-    seed: int = 123
+class GPTTrainParams(TrainParams):
     pkeep: float = 0.5
     text_encoder: Literal["hashing", "clip", "minilm"] = "hashing"
 
