@@ -1,12 +1,13 @@
-# The two commands: `make test` and `make demo`. Both create .venv when it is missing and
-# install the pinned environment (requirements.lock; torch is exactly 2.13.0, CPU build).
+# The two commands: `make test` and `make demo` (`make check`: the fast tier of `make test`). All
+# create .venv when it is missing and install the pinned environment (requirements.lock; torch is
+# exactly 2.13.0, CPU build).
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 DEMO   := build/demo
 
-.PHONY: test demo bench lock clean
+.PHONY: test check demo bench lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,6 +17,11 @@ $(STAMP): requirements.lock pyproject.toml
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# `make check` (docs/environment.md): the fast tier, the tests not marked `slow` (the engine, schemas,
+# readers and features; about 2 minutes on 2 cores). tests/conftest.py says which tests are `slow`.
+check: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
 
 # `make demo` (docs/demo.md): the synthetic workspace (every source, Xpose included, demo-sized
 # training parameters), the `all` DAG (sources -> refinement -> features -> shards -> training ->

@@ -126,3 +126,78 @@ def motionpipe(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     if check and out.returncode != 0:
         raise AssertionError(f"motionpipe {' '.join(args)}: {out.returncode}\n{out.stdout}\n{out.stderr}")
     return out
+
+
+# -- test tiers ------------------------------------------------------------------------------------
+# `make test` runs everything; `make check` runs `pytest -m "not slow"`: the engine, schemas, readers
+# and features, in about 2 minutes on 2 cores (docs/environment.md). Every test module is named in
+# exactly one of the two tables below (tests/test_test_tiers.py fails otherwise); the hook marks the
+# modules of FULL_ONLY, and the single tests of SLOW_TESTS, `slow`. A test file may also mark a test
+# `@pytest.mark.slow` itself. The tiers were decided from `pytest --durations=0` of the whole suite.
+FAST = frozenset({
+    # engine
+    "test_units.py", "test_cli.py", "test_code_digest_cache.py", "test_declare_code_digest.py",
+    "test_expand_generators.py", "test_faults.py", "test_incremental.py", "test_determinism.py",
+    "test_partial_sources.py", "test_paths.py", "test_read_outputs.py", "test_regroup.py",
+    "test_union_ports.py", "test_notices_and_log_volume.py", "test_fsspec_store.py",
+    "test_lock.py", "test_test_hygiene.py", "test_test_tiers.py",
+    # schemas
+    "test_rotations.py", "test_skeletons.py", "test_resample.py",
+    # readers
+    "test_amass.py", "test_babel.py", "test_body_model_files.py", "test_body_models.py",
+    "test_expose_reader.py", "test_h36m.py", "test_h36m_fuzz.py", "test_h36m_positions.py",
+    "test_humanact12_uestc.py", "test_humanml3d_source.py", "test_ntu.py",
+    # features
+    "test_hml263.py", "test_shard_format.py", "test_shard_views.py", "test_eval_metrics.py",
+    "test_eval_mmd.py", "test_xpose_fingers.py", "test_xpose_smoothing.py", "test_xpose_trajectory.py",
+    "test_xpose_pairing.py", "test_xpose_frames.py", "test_xpose_layout.py",
+})
+FULL_ONLY = {  # module -> why it is not in `make check`
+    "test_action_train_dags.py": "trains UM-CVAE and DSAG through their DAGs",
+    "test_dsag_model.py": "trains DSAG",
+    "test_umcvae.py": "trains UM-CVAE",
+    "test_t2mgpt_training.py": "trains T2M-GPT",
+    "test_train_t2mgpt_dag.py": "trains T2M-GPT through its DAG",
+    "test_t2mgpt_models.py": "T2M-GPT models and checkpoints",
+    "test_text_encoders.py": "caption encoders for training",
+    "test_eval_recognizer.py": "trains the action recognizer",
+    "test_eval_action.py": "evaluation DAGs on trained models",
+    "test_eval_t2m.py": "evaluation DAGs on trained models",
+    "test_eval_cli.py": "evaluation of trained stages",
+    "test_t2m_official.py": "released-size evaluator checkpoints",
+    "test_report.py": "report of a workspace built through every DAG",
+    "test_report_browser.py": "headless Chromium",
+    "test_preview.py": "rendering and the preview DAG",
+    "test_s3_store.py": "a local S3 server (moto)",
+    "test_dask_executor.py": "a Dask cluster",
+    "test_amass_release.py": "release-size synthetic data",
+    "test_ntu_release.py": "release-size synthetic data",
+    "test_synth_release.py": "release-size synthetic data",
+    "test_xpose_release.py": "release-size synthetic data and the ntu_xpose DAG",
+    "test_demo.py": "the whole demo chain",
+    "test_single_source_workspaces.py": "the `all` DAG, once per dataset",
+    "test_humanml3d_dag.py": "the humanml3d DAG end to end",
+    "test_shards_dag.py": "DAG builds of shard sets",
+    "test_sources_dag_amass_babel_hml.py": "the sources DAG end to end",
+    "test_xpose_dag.py": "the Xpose DAGs end to end",
+    "test_xpose_cli.py": "Xpose commands end to end",
+    "test_xpose_synth.py": "synthetic Xpose datasets",
+    "test_dataset_cli.py": "synth, convert and the sources DAG through the CLI",
+    "test_actor_pickle_export.py": "exports of DAG-built shards",
+    "test_hml3d_export.py": "HumanML3D exports",
+    "test_shard_torch.py": "PyTorch datasets over shard sets",
+    "test_dsag_labels.py": "the DSAG h5 export of a DAG build",
+}
+SLOW_TESTS = {  # "module::test" in a FAST module -> why it is not in `make check`
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    tests = Path(__file__).resolve().parent
+    for item in items:
+        path = Path(item.path)
+        if path.parent != tests:
+            continue
+        name = getattr(item, "originalname", item.name)
+        if path.name in FULL_ONLY or f"{path.name}::{name}" in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
