@@ -137,10 +137,9 @@ def motionpipe(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 FAST = frozenset({
     # engine
     "test_units.py", "test_cli.py", "test_code_digest_cache.py", "test_declare_code_digest.py",
-    "test_expand_generators.py", "test_faults.py", "test_incremental.py", "test_determinism.py",
-    "test_partial_sources.py", "test_paths.py", "test_read_outputs.py", "test_regroup.py",
-    "test_union_ports.py", "test_notices_and_log_volume.py", "test_fsspec_store.py",
-    "test_lock.py", "test_test_hygiene.py", "test_test_tiers.py",
+    "test_expand_generators.py", "test_incremental.py", "test_paths.py", "test_read_outputs.py", "test_regroup.py",
+    "test_notices_and_log_volume.py", "test_fsspec_store.py",
+    "test_lock.py", "test_test_tiers.py",
     # schemas
     "test_rotations.py", "test_skeletons.py", "test_resample.py",
     # readers
@@ -187,8 +186,40 @@ FULL_ONLY = {  # module -> why it is not in `make check`
     "test_hml3d_export.py": "HumanML3D exports",
     "test_shard_torch.py": "PyTorch datasets over shard sets",
     "test_dsag_labels.py": "the DSAG h5 export of a DAG build",
+    "test_faults.py": "SIGKILLed runs, dying workers and process pools of toy runs",
+    "test_determinism.py": "every toy build twice (executors, batch sizes) and the demo DAG",
+    "test_union_ports.py": "several toy runs per test",
+    "test_partial_sources.py": "several toy runs per test",
+    "test_test_hygiene.py": "collects test files in subprocesses, parses every test file",
 }
 SLOW_TESTS = {  # "module::test" in a FAST module -> why it is not in `make check`
+    "test_amass.py::test_synth_amass_covers_the_release_variants_and_reads_back": "synthesises AMASS",
+    "test_amass.py::test_synth_amass_is_byte_deterministic_whatever_the_clock": "synthesises AMASS twice",
+    "test_cli.py::test_demo_workspace_runs_then_is_a_noop": "runs the demo workspace twice",
+    "test_cli.py::test_explain_reaches_the_source_file_bytes": "toy runs",
+    "test_cli.py::test_gc_drops_only_unreferenced_blobs": "toy runs",
+    "test_cli.py::test_gc_names_stages_the_dag_dropped_and_frees_them_only_when_asked": "toy runs",
+    "test_cli.py::test_malformed_config_gives_one_line_naming_the_key": "one CLI process per case",
+    "test_cli.py::test_manifest_of_another_schema_version_is_refused": "toy runs",
+    "test_cli.py::test_params_of_another_dags_stages_are_allowed": "toy runs",
+    "test_cli.py::test_plan_json_lists_stage_clip_reason": "toy runs",
+    "test_expand_generators.py::test_generator_children_are_stored_one_at_a_time_with_dict_bytes": "toy runs",
+    "test_h36m.py::test_convert_cli_h36m_expmap": "the convert command",
+    "test_humanact12_uestc.py::test_uestc_full_real_name_list_drops_1600": "25,600 real names",
+    "test_incremental.py::test_new_and_removed_clips": "toy runs",
+    "test_incremental.py::test_output_missing_is_rebuilt": "toy runs",
+    "test_incremental.py::test_source_change_reason_and_clip_filter": "toy runs",
+    "test_notices_and_log_volume.py::test_notices_past_the_first_few_are_counted_and_all_are_kept": "toy runs",
+    "test_ntu.py::test_fuzz_real_file_raises_only_ntu_format_error": "fuzzing",
+    "test_regroup.py::test_verify_rebuild_recomputes_a_sample_and_catches_different_bytes": "toy runs",
+    "test_fsspec_store.py::test_memory_store_with_dask_threads": "a Dask scheduler",
+    "test_xpose_fingers.py::test_body_and_padded_frames_untouched": "optimises every clip",
+    "test_regroup.py::test_clip_stage_runs_once_per_group_and_only_changed_groups_rerun": "toy runs",
+    "test_rotations.py::test_import_does_not_import_torch": "a fresh interpreter",
+    "test_xpose_fingers.py::test_paper_agrees_with_closed": "optimises every clip twice",
+    "test_xpose_smoothing.py::test_closed_reproduces_oracle_with_batch_of_100": "100 clips",
+    "test_xpose_smoothing.py::test_no_divergence_for_any_clip_count": "many clip counts",
+    "test_xpose_smoothing.py::test_released_matches_oracle": "the whole oracle",
 }
 
 

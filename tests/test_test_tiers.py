@@ -7,13 +7,11 @@ left to the full tier. A new test file fails here until it is put in one of the 
 from __future__ import annotations
 
 import ast
-import os
 import re
-import subprocess
-import sys
 import tomllib
 from pathlib import Path
 
+import conftest
 from conftest import FAST, FULL_ONLY, SLOW_TESTS
 
 TESTS = Path(__file__).resolve().parent
@@ -57,21 +55,23 @@ def test_the_marker_is_registered_and_make_check_selects_by_it():
     assert test and "-m pytest -q\n" in test.group(1), "make test stays the whole suite"
 
 
-def test_collection_marks_full_only_modules_and_listed_tests_slow():
-    """``-m "not slow"`` keeps a FAST module's tests (less any in SLOW_TESTS) and drops a FULL_ONLY module."""
-    fast, full = "test_resample.py", "test_report_browser.py"
-    assert fast in FAST and full in FULL_ONLY
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTEST_ADDOPTS", "PYTEST_PLUGINS")}
+def test_the_hook_marks_full_only_modules_and_listed_tests_slow():
+    """conftest's hook marks every test of a FULL_ONLY module and each SLOW_TESTS test, nothing else."""
+    class Item:
+        def __init__(self, module: str, name: str, param: str = ""):
+            self.path, self.originalname, self.name = TESTS / module, name, name + param
+            self.markers: list[str] = []
 
-    def ids(*marker: str) -> list[str]:
-        proc = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider",
-                               *marker, f"tests/{fast}", f"tests/{full}"],
-                              capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
-        assert proc.returncode in (0, 5), proc.stdout[-3000:] + proc.stderr[-3000:]
-        return [line for line in proc.stdout.splitlines() if "::" in line]
+        def add_marker(self, mark):
+            self.markers.append(mark.name)
 
-    everything, check = ids(), ids("-m", "not slow")
-    assert any(i.startswith(f"tests/{full}::") for i in everything)
-    assert check == [i for i in everything if i.startswith(f"tests/{fast}::")
-                     and f"{fast}::{i.split('::')[1].split('[')[0]}" not in SLOW_TESTS]
-    assert check
+    slow_one = next(iter(SLOW_TESTS)) if SLOW_TESTS else None
+    full = next(iter(FULL_ONLY))
+    items = [Item("test_units.py", "test_x"), Item(full, "test_y", "[1]"), Item(full, "test_z"),
+             Item("test_units.py", "test_x", "[a]"), Item("test_units.py", "test_x")]
+    items[-1].path = TESTS.parent / "elsewhere" / "test_units.py"  # not this suite's: left alone
+    if slow_one:
+        items.append(Item(*slow_one.split("::"), "[p]"))
+    conftest.pytest_collection_modifyitems(None, items)
+    assert [i.markers for i in items[:5]] == [[], ["slow"], ["slow"], [], []]
+    assert not slow_one or items[5].markers == ["slow"]
