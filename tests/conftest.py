@@ -137,9 +137,9 @@ def motionpipe(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 FAST = frozenset({
     # engine
     "test_units.py", "test_cli.py", "test_code_digest_cache.py", "test_declare_code_digest.py",
-    "test_expand_generators.py", "test_incremental.py", "test_paths.py", "test_read_outputs.py", "test_regroup.py",
-    "test_notices_and_log_volume.py", "test_fsspec_store.py",
-    "test_lock.py", "test_test_tiers.py",
+    "test_expand_generators.py", "test_incremental.py", "test_paths.py", "test_read_outputs.py",
+    "test_regroup.py", "test_notices_and_log_volume.py", "test_fsspec_store.py", "test_lock.py",
+    "test_test_tiers.py",
     # schemas
     "test_rotations.py", "test_skeletons.py", "test_resample.py",
     # readers
