@@ -19,7 +19,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 # `make check` (docs/environment.md): the fast tier, the tests not marked `slow` (the engine, schemas,
-# readers and features; about 2 minutes on 2 cores). tests/conftest.py says which tests are `slow`.
+# readers and features; about 3 minutes on 2 cores). tests/conftest.py says which tests are `slow`.
 check: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
 

@@ -130,7 +130,7 @@ def motionpipe(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 # -- test tiers ------------------------------------------------------------------------------------
 # `make test` runs everything; `make check` runs `pytest -m "not slow"`: the engine, schemas, readers
-# and features, in about 2 minutes on 2 cores (docs/environment.md). Every test module is named in
+# and features, in about 3 minutes on 2 cores (docs/environment.md). Every test module is named in
 # exactly one of the two tables below (tests/test_test_tiers.py fails otherwise); the hook marks the
 # modules of FULL_ONLY, and the single tests of SLOW_TESTS, `slow`. A test file may also mark a test
 # `@pytest.mark.slow` itself. The tiers were decided from `pytest --durations=0` of the whole suite.
