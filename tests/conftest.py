@@ -126,3 +126,109 @@ def motionpipe(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     if check and out.returncode != 0:
         raise AssertionError(f"motionpipe {' '.join(args)}: {out.returncode}\n{out.stdout}\n{out.stderr}")
     return out
+
+
+# -- test tiers ------------------------------------------------------------------------------------
+# `make test` runs everything; `make check` runs `pytest -m "not slow"`: the engine, schemas, readers
+# and features, in about 3 minutes on 2 cores (docs/environment.md). Every test module is named in
+# exactly one of the two tables below (tests/test_test_tiers.py fails otherwise); the hook marks the
+# modules of FULL_ONLY, and the single tests of SLOW_TESTS, `slow`. A test file may also mark a test
+# `@pytest.mark.slow` itself. The tiers were decided from `pytest --durations=0` of the whole suite.
+FAST = frozenset({
+    # engine
+    "test_units.py", "test_cli.py", "test_code_digest_cache.py", "test_declare_code_digest.py",
+    "test_expand_generators.py", "test_incremental.py", "test_paths.py", "test_read_outputs.py",
+    "test_regroup.py", "test_notices_and_log_volume.py", "test_fsspec_store.py", "test_lock.py",
+    "test_test_tiers.py",
+    # schemas
+    "test_rotations.py", "test_skeletons.py", "test_resample.py",
+    # readers
+    "test_amass.py", "test_babel.py", "test_body_model_files.py", "test_body_models.py",
+    "test_expose_reader.py", "test_h36m.py", "test_h36m_fuzz.py", "test_h36m_positions.py",
+    "test_humanact12_uestc.py", "test_humanml3d_source.py", "test_ntu.py",
+    # features
+    "test_hml263.py", "test_shard_format.py", "test_shard_views.py", "test_eval_metrics.py",
+    "test_eval_mmd.py", "test_xpose_fingers.py", "test_xpose_smoothing.py", "test_xpose_trajectory.py",
+    "test_xpose_pairing.py", "test_xpose_frames.py", "test_xpose_layout.py",
+})
+FULL_ONLY = {  # module -> why it is not in `make check`
+    "test_action_train_dags.py": "trains UM-CVAE and DSAG through their DAGs",
+    "test_dsag_model.py": "trains DSAG",
+    "test_umcvae.py": "trains UM-CVAE",
+    "test_t2mgpt_training.py": "trains T2M-GPT",
+    "test_train_t2mgpt_dag.py": "trains T2M-GPT through its DAG",
+    "test_t2mgpt_models.py": "T2M-GPT models and checkpoints",
+    "test_text_encoders.py": "caption encoders for training",
+    "test_eval_recognizer.py": "trains the action recognizer",
+    "test_eval_action.py": "evaluation DAGs on trained models",
+    "test_eval_t2m.py": "evaluation DAGs on trained models",
+    "test_eval_cli.py": "evaluation of trained stages",
+    "test_t2m_official.py": "released-size evaluator checkpoints",
+    "test_report.py": "report of a workspace built through every DAG",
+    "test_report_browser.py": "headless Chromium",
+    "test_preview.py": "rendering and the preview DAG",
+    "test_s3_store.py": "a local S3 server (moto)",
+    "test_dask_executor.py": "a Dask cluster",
+    "test_amass_release.py": "release-size synthetic data",
+    "test_ntu_release.py": "release-size synthetic data",
+    "test_synth_release.py": "release-size synthetic data",
+    "test_xpose_release.py": "release-size synthetic data and the ntu_xpose DAG",
+    "test_demo.py": "the whole demo chain",
+    "test_single_source_workspaces.py": "the `all` DAG, once per dataset",
+    "test_humanml3d_dag.py": "the humanml3d DAG end to end",
+    "test_shards_dag.py": "DAG builds of shard sets",
+    "test_sources_dag_amass_babel_hml.py": "the sources DAG end to end",
+    "test_xpose_dag.py": "the Xpose DAGs end to end",
+    "test_xpose_cli.py": "Xpose commands end to end",
+    "test_xpose_synth.py": "synthetic Xpose datasets",
+    "test_dataset_cli.py": "synth, convert and the sources DAG through the CLI",
+    "test_actor_pickle_export.py": "exports of DAG-built shards",
+    "test_hml3d_export.py": "HumanML3D exports",
+    "test_shard_torch.py": "PyTorch datasets over shard sets",
+    "test_dsag_labels.py": "the DSAG h5 export of a DAG build",
+    "test_faults.py": "SIGKILLed runs, dying workers and process pools of toy runs",
+    "test_determinism.py": "every toy build twice (executors, batch sizes) and the demo DAG",
+    "test_union_ports.py": "several toy runs per test",
+    "test_partial_sources.py": "several toy runs per test",
+    "test_test_hygiene.py": "collects test files in subprocesses, parses every test file",
+}
+SLOW_TESTS = {  # "module::test" in a FAST module -> why it is not in `make check`
+    "test_amass.py::test_synth_amass_covers_the_release_variants_and_reads_back": "synthesises AMASS",
+    "test_amass.py::test_synth_amass_is_byte_deterministic_whatever_the_clock": "synthesises AMASS twice",
+    "test_cli.py::test_demo_workspace_runs_then_is_a_noop": "runs the demo workspace twice",
+    "test_cli.py::test_explain_reaches_the_source_file_bytes": "toy runs",
+    "test_cli.py::test_gc_drops_only_unreferenced_blobs": "toy runs",
+    "test_cli.py::test_gc_names_stages_the_dag_dropped_and_frees_them_only_when_asked": "toy runs",
+    "test_cli.py::test_malformed_config_gives_one_line_naming_the_key": "one CLI process per case",
+    "test_cli.py::test_manifest_of_another_schema_version_is_refused": "toy runs",
+    "test_cli.py::test_params_of_another_dags_stages_are_allowed": "toy runs",
+    "test_cli.py::test_plan_json_lists_stage_clip_reason": "toy runs",
+    "test_expand_generators.py::test_generator_children_are_stored_one_at_a_time_with_dict_bytes": "toy runs",
+    "test_h36m.py::test_convert_cli_h36m_expmap": "the convert command",
+    "test_humanact12_uestc.py::test_uestc_full_real_name_list_drops_1600": "25,600 real names",
+    "test_incremental.py::test_new_and_removed_clips": "toy runs",
+    "test_incremental.py::test_output_missing_is_rebuilt": "toy runs",
+    "test_incremental.py::test_source_change_reason_and_clip_filter": "toy runs",
+    "test_notices_and_log_volume.py::test_notices_past_the_first_few_are_counted_and_all_are_kept": "toy runs",
+    "test_ntu.py::test_fuzz_real_file_raises_only_ntu_format_error": "fuzzing",
+    "test_regroup.py::test_verify_rebuild_recomputes_a_sample_and_catches_different_bytes": "toy runs",
+    "test_fsspec_store.py::test_memory_store_with_dask_threads": "a Dask scheduler",
+    "test_xpose_fingers.py::test_body_and_padded_frames_untouched": "optimises every clip",
+    "test_regroup.py::test_clip_stage_runs_once_per_group_and_only_changed_groups_rerun": "toy runs",
+    "test_rotations.py::test_import_does_not_import_torch": "a fresh interpreter",
+    "test_xpose_fingers.py::test_paper_agrees_with_closed": "optimises every clip twice",
+    "test_xpose_smoothing.py::test_closed_reproduces_oracle_with_batch_of_100": "100 clips",
+    "test_xpose_smoothing.py::test_no_divergence_for_any_clip_count": "many clip counts",
+    "test_xpose_smoothing.py::test_released_matches_oracle": "the whole oracle",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    tests = Path(__file__).resolve().parent
+    for item in items:
+        path = Path(item.path)
+        if path.parent != tests:
+            continue
+        name = getattr(item, "originalname", item.name)
+        if path.name in FULL_ONLY or f"{path.name}::{name}" in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
