@@ -136,7 +136,8 @@ def motionpipe(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 # `@pytest.mark.slow` itself. The tiers were decided from `pytest --durations=0` of the whole suite.
 FAST = frozenset({
     # engine
-    "test_units.py", "test_cli.py", "test_code_digest_cache.py", "test_declare_code_digest.py",
+    "test_units.py", "test_cli.py", "test_code_digest_cache.py", "test_family_code_digest.py", "test_families.py",
+    "test_layers.py", "test_command_table.py",
     "test_expand_generators.py", "test_incremental.py", "test_paths.py", "test_read_outputs.py",
     "test_regroup.py", "test_notices_and_log_volume.py", "test_fsspec_store.py", "test_lock.py",
     "test_test_tiers.py",
@@ -145,7 +146,7 @@ FAST = frozenset({
     # readers
     "test_amass.py", "test_babel.py", "test_body_model_files.py", "test_body_models.py",
     "test_expose_reader.py", "test_h36m.py", "test_h36m_fuzz.py", "test_h36m_positions.py",
-    "test_humanact12_uestc.py", "test_humanml3d_source.py", "test_ntu.py",
+    "test_humanact12_uestc.py", "test_humanml3d_source.py", "test_ntu.py", "test_datasets.py",
     # features
     "test_hml263.py", "test_shard_format.py", "test_shard_views.py", "test_eval_metrics.py",
     "test_eval_mmd.py", "test_xpose_fingers.py", "test_xpose_smoothing.py", "test_xpose_trajectory.py",
@@ -191,6 +192,7 @@ FULL_ONLY = {  # module -> why it is not in `make check`
     "test_union_ports.py": "several toy runs per test",
     "test_partial_sources.py": "several toy runs per test",
     "test_test_hygiene.py": "collects test files in subprocesses, parses every test file",
+    "test_add_a_dataset.py": "copies the project and runs synth, convert, inspect and a DAG through the CLI",
 }
 SLOW_TESTS = {  # "module::test" in a FAST module -> why it is not in `make check`
     "test_amass.py::test_synth_amass_covers_the_release_variants_and_reads_back": "synthesises AMASS",
@@ -220,7 +222,18 @@ SLOW_TESTS = {  # "module::test" in a FAST module -> why it is not in `make chec
     "test_xpose_smoothing.py::test_closed_reproduces_oracle_with_batch_of_100": "100 clips",
     "test_xpose_smoothing.py::test_no_divergence_for_any_clip_count": "many clip counts",
     "test_xpose_smoothing.py::test_released_matches_oracle": "the whole oracle",
+    "test_families.py::test_two_instances_of_one_family_run_in_workers_and_rerun_alone_when_their_binding_changes":
+        "toy runs with the serial and process executors",
 }
+
+
+def pytest_ignore_collect(collection_path, config):
+    """``make check`` (``-m "not slow"``) does not even import the full-tier modules (their imports
+    are half of its collection time)."""
+    if config.getoption("markexpr", "") == "not slow" and collection_path.name in FULL_ONLY \
+            and collection_path.parent == Path(__file__).resolve().parent:
+        return True
+    return None
 
 
 def pytest_collection_modifyitems(config, items):

@@ -75,3 +75,16 @@ def test_the_hook_marks_full_only_modules_and_listed_tests_slow():
     conftest.pytest_collection_modifyitems(None, items)
     assert [i.markers for i in items[:5]] == [[], ["slow"], ["slow"], [], []]
     assert not slow_one or items[5].markers == ["slow"]
+
+
+def test_make_check_does_not_import_the_full_tier_modules():
+    class Config:
+        def __init__(self, expr):
+            self.expr = expr
+
+        def getoption(self, name, default=None):
+            return self.expr if name == "markexpr" else default
+
+    assert conftest.pytest_ignore_collect(TESTS / "test_demo.py", Config("not slow")) is True
+    assert conftest.pytest_ignore_collect(TESTS / "test_units.py", Config("not slow")) is None
+    assert conftest.pytest_ignore_collect(TESTS / "test_demo.py", Config("")) is None  # make test: everything
