@@ -14,11 +14,11 @@ on the test split (``[params.t2m_evaluator]``, ``[params.eval_t2mgpt_vq]``, ``[p
 from dags import humanml3d
 from dags.views import T2M_CODES
 from pipeline import Dag
-from stages.steps import t2mgpt as t2m
+from stages.steps import t2mgpt
 from stages.steps import t2m_evaluation as t2m_eval
 from stages.steps.shards import view_stages
 
 dag = Dag("train_t2mgpt", sources=list(humanml3d.dag.sources.values()),
-          stages=[*humanml3d.dag.stages, t2m.train_vq_stage, t2m.tokens_stage, *view_stages(T2M_CODES),
-                  t2m.train_gpt_stage, t2m_eval.train_evaluator_stage, t2m_eval.eval_vq_stage, t2m_eval.eval_gpt_stage],
+          stages=[*humanml3d.dag.stages, t2mgpt.train_vq_stage, t2mgpt.tokens_stage, *view_stages(T2M_CODES),
+                  t2mgpt.train_gpt_stage, t2m_eval.train_evaluator_stage, t2m_eval.eval_vq_stage, t2m_eval.eval_gpt_stage],
           description="T2M-GPT: VQ-VAE on the hml263 shards, codes per clip, GPT on codes + captions, evaluated")

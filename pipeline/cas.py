@@ -130,7 +130,7 @@ class BlobStore:
         except FileNotFoundError:
             return 0
 
-    # -- sharing one blob folder between workspaces (see pipeline.inspect.gc) --------------------
+    # -- sharing one blob folder between workspaces (see pipeline.upkeep.gc) --------------------
     def write_refs(self, name: str, digests: set[str]) -> None:
         """Publish the digests workspace ``name`` references (``refs/<name>.txt``, atomically)."""
         folder = self.root / "refs"

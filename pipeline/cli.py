@@ -128,7 +128,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from .inspect import status
+    from .upkeep import status
 
     info = status(_workspace(args))
     if args.json:
@@ -150,7 +150,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def cmd_explain(args: argparse.Namespace) -> int:
-    from .inspect import explain
+    from .upkeep import explain
 
     tree = explain(_workspace(args), args.target, full=args.json)
     if args.json:
@@ -201,7 +201,7 @@ def _has_workspace(args: argparse.Namespace) -> bool:
 
 
 def _verify_workspace(args: argparse.Namespace) -> int:
-    from .inspect import verify
+    from .upkeep import verify
     from .progress import make_reporter
 
     reporter = make_reporter(log_json=args.log_json, quiet=args.quiet)
@@ -228,7 +228,7 @@ def _verify_workspace(args: argparse.Namespace) -> int:
 
 
 def cmd_gc(args: argparse.Namespace) -> int:
-    from .inspect import gc, orphan_stages
+    from .upkeep import gc, orphan_stages
 
     ws = _workspace(args)
     forget = tuple(args.forget_stage or ())
@@ -244,7 +244,7 @@ def cmd_gc(args: argparse.Namespace) -> int:
 
 
 def cmd_quarantine(args: argparse.Namespace) -> int:
-    from .inspect import quarantine_list, quarantine_show
+    from .upkeep import quarantine_list, quarantine_show
 
     ws = _workspace(args)
     if args.action == "list":

@@ -180,7 +180,7 @@ class FsspecBlobStore:
     def digests(self) -> list[str]:
         return sorted(self.digest_set())
 
-    # -- sharing one bucket between workspaces (see pipeline.inspect.gc) -------------------------
+    # -- sharing one bucket between workspaces (see pipeline.upkeep.gc) -------------------------
     def write_refs(self, name: str, digests: set[str]) -> None:
         """Publish the digests workspace ``name`` references (``refs/<name>.txt``; one PUT)."""
         self.fs.pipe_file(f"{self.root}/refs/{name}.txt", "".join(f"{d}\n" for d in sorted(digests)).encode())
