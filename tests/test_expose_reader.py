@@ -223,9 +223,10 @@ def test_the_stages_schema_is_the_readers():
     """One ``expose_sample`` schema: the ``*_expose*`` stages declare the one ``from_record`` checks,
     and its shapes are the reader's constants (10 betas, not any count)."""
     from schemas.xpose import EXPOSE_SAMPLE
-    from stages.steps import xpose as xpose_stages
+    from stages.datasets import expose
 
-    assert ex.EXPOSE_SAMPLE is EXPOSE_SAMPLE is xpose_stages.EXPOSE_SAMPLE
+    assert ex.EXPOSE_SAMPLE is EXPOSE_SAMPLE is expose.DATASET.record
+    assert all(st.output is EXPOSE_SAMPLE for st in expose.DATASET.stages)
     assert (EXPOSE_SAMPLE.name, EXPOSE_SAMPLE.version) == ("expose_sample", "1")
     assert EXPOSE_SAMPLE.fields["betas"].shape == ("F", ex.MAX_PERSONS, ex.NUM_BETAS)
     assert EXPOSE_SAMPLE.fields["rotations"].shape == ("F", ex.MAX_PERSONS, ex.NUM_JOINTS, 3, 3)

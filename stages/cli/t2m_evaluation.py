@@ -77,8 +77,8 @@ def _file_model(path: Path, want: str | None, device: str) -> tuple[Any, dict, d
 
 
 def resolve_models(args: argparse.Namespace) -> tuple[str, dict, dict]:
-    """(mode, models for :func:`t2m_stages.run_protocol`, the JSON's ``model``)."""
-    from stages.steps.t2m_evaluation import _record_model, _stats, gpt_model
+    """(mode, models for :func:`stages.steps.t2m_evaluation.run_protocol`, the JSON's ``model``)."""
+    from stages.steps.t2m_evaluation import gpt_model, record_model, shard_set_stats
     from stages.steps.t2mgpt import vq_model
 
     device = args.device
@@ -100,27 +100,27 @@ def resolve_models(args: argparse.Namespace) -> tuple[str, dict, dict]:
                     rec = _workspace_record(args, "t2mgpt_vq")
                 except InputError as exc:
                     raise InputError(f"{exc}; with a GPT checkpoint file, pass --vq CKPT (its VQ-VAE)") from None
-                vq, vq_ckpt, info["vq"] = vq_model(rec).to(device), None, _record_model(rec, "t2mgpt_vq")
+                vq, vq_ckpt, info["vq"] = vq_model(rec).to(device), None, record_model(rec, "t2mgpt_vq")
         if vq_ckpt is not None:
             stats = vq_ckpt.get("stats")
             if not stats:
                 raise InputError("eval: the VQ-VAE checkpoint stores no statistics to normalise with")
             mean, std = stats["mean"].numpy(), stats["std"].numpy()
         else:
-            mean, std = _stats(_workspace_record(args, "hml263_shard_set"))
+            mean, std = shard_set_stats(_workspace_record(args, "hml263_shard_set"))
     elif args.checkpoint in STAGES:
         rec = _workspace_record(args, args.checkpoint)
-        info = _record_model(rec, args.checkpoint)
+        info = record_model(rec, args.checkpoint)
         kind = rec["meta"].get("kind")
         models = {}
         if kind == "t2mgpt-gpt":
             models = {"gpt": gpt_model(rec).to(device), "gpt_meta": rec["meta"]}
             vq_rec = _workspace_record(args, "t2mgpt_vq")
-            info["vq"] = _record_model(vq_rec, "t2mgpt_vq")
+            info["vq"] = record_model(vq_rec, "t2mgpt_vq")
         else:
             vq_rec = rec
         vq = vq_model(vq_rec).to(device)
-        mean, std = _stats(_workspace_record(args, "hml263_shard_set"))
+        mean, std = shard_set_stats(_workspace_record(args, "hml263_shard_set"))
     else:
         raise InputError(f"eval: {args.checkpoint}: no such checkpoint file, and not a T2M-GPT stage {STAGES}")
     models.update(vq=vq, mean=np.asarray(mean, np.float64), std=np.asarray(std, np.float64))

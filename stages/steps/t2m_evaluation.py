@@ -48,7 +48,7 @@ class T2MEvalParams(ProtocolParams):
     """The protocol settings as ``[params.eval_t2mgpt]`` / ``[params.eval_t2mgpt_vq]``."""
 
 
-def _stats(shard_set: dict) -> tuple[np.ndarray, np.ndarray]:
+def shard_set_stats(shard_set: dict) -> tuple[np.ndarray, np.ndarray]:
     s = shard_set["*"] if "*" in shard_set else shard_set
     for name in ("t2m_mean", "t2m_std"):
         if name not in s:
@@ -75,7 +75,7 @@ def train_evaluator_stage(shards: Any, shard_set: dict, params: EvaluatorTrainPa
     from stages.training.records import state_to_record
 
     torch.set_num_threads(1)
-    mean, std = _stats(shard_set)
+    mean, std = shard_set_stats(shard_set)
     with tempfile.TemporaryDirectory(prefix="t2m_evaluator_") as tmp:
         items = _items(shards, shard_set, "train", params.min_length, params.max_length, tmp)
     if len(items) < 2:
@@ -109,7 +109,7 @@ def text_encoder_of(meta: dict, weights: str | None = None, device: str = "cpu")
                              weights=weights, device=device)
 
 
-def _record_model(record: dict, stage: str) -> dict:
+def record_model(record: dict, stage: str) -> dict:
     from stages.evaluation.t2m_evaluator import record_digest
 
     meta = record["meta"]
@@ -169,9 +169,9 @@ def _evaluate(mode: str, shards: Any, shard_set: dict, vq: dict, evaluator: dict
 
     torch.set_num_threads(1)
     stage = "eval_t2mgpt" if mode == "generation" else "eval_t2mgpt_vq"
-    model = _record_model((gpt or vq)["*"], "t2mgpt_gpt" if gpt else "t2mgpt_vq")
+    model = record_model((gpt or vq)["*"], "t2mgpt_gpt" if gpt else "t2mgpt_vq")
     if gpt:
-        model["vq"] = _record_model(vq["*"], "t2mgpt_vq")
+        model["vq"] = record_model(vq["*"], "t2mgpt_vq")
     dataset = {"view": "hml263", "source": {"stage": "hml263_shards"}, "stats": "t2m_mean/t2m_std"}
     with tempfile.TemporaryDirectory(prefix=f"{stage}_") as tmp:
         items = _items(shards, shard_set, params.split, params.min_length, params.max_length, tmp)
@@ -179,7 +179,7 @@ def _evaluate(mode: str, shards: Any, shard_set: dict, vq: dict, evaluator: dict
     if reason:
         return skipped_output(reason, model=model, dataset={**dataset, "items": len(items)},
                               evaluator={"stage": "t2m_evaluator"})
-    mean, std = _stats(shard_set)
+    mean, std = shard_set_stats(shard_set)
     models = {"vq": vq_model(vq["*"]), "mean": mean, "std": std}
     if gpt:
         models.update(gpt=gpt_model(gpt["*"]), gpt_meta=gpt["*"]["meta"])
