@@ -83,8 +83,7 @@ class Family:
         declared = stage(name=name, version=_computed(self.version, bound), inputs=ports,
                          output=_computed(self.output, bound), params=params or self.params,
                          granularity=self.granularity, expand=self.expand, group_by=self.group_by)(self.func)
-        return dataclasses.replace(declared, bound=dict(bound), family=self,
-                                   family_params=params)
+        return dataclasses.replace(declared, bound=dict(bound), family=self)
 
 
 def family(*, version: str | Computed, output: Schema | Computed,

@@ -59,14 +59,14 @@ def static_key(stage: Stage, params: Any, env: dict[str, Any], env_digest: str) 
 
 
 def stage_code_digest(stage: Stage) -> CodeDigest:
-    """The code digest of a stage: its function's module, or the union of its ``code_modules`` (a
-    family instance: those of its function and bindings), each with its transitive in-repo imports."""
-    if stage.family is not None:  # a family instance: its function's module and its bindings' (pipeline.family)
+    """The code digest of a stage: its function's module (a family instance: those of its function
+    and bindings, pipeline.family), each with its transitive in-repo imports."""
+    if stage.family is not None:
         from .family import code_modules
 
         modules = code_modules(stage.func, stage.bound)
     else:
-        modules = stage.code_modules or (stage.module,)
+        modules = (stage.module,)
     files: dict[str, str] = {}
     for name in modules:
         files.update(code_digest(name, sys.modules[name].__file__).files)

@@ -333,9 +333,10 @@ class Runner:
         window = 1 if self.kind == "serial" else self.workers * (4 if self.kind == "dask" else 2)
 
         python_path = self.ws.import_paths()
+        stage_ref = pickle.dumps(st)  # once per stage, not per batch
 
         def submit(units: list[UnitPlan], isolated: bool) -> None:
-            batch = Batch(stage=pickle.dumps(st), params=params,
+            batch = Batch(stage=stage_ref, params=params,
                           store=self.ws.blobs.location, python_path=python_path,
                           items=[Item(u.unit, u.key, u.inputs) for u in units])
             try:

@@ -72,10 +72,8 @@ class Stage:
     expand: bool = False
     group_by: Callable[..., Mapping[str, list[str]]] | None = None
     wants: frozenset[str] = field(default=frozenset())
-    code_modules: tuple[str, ...] = ()  # modules whose code (with their imports) the stage runs; () = func's
     bound: Mapping[str, Any] = field(default_factory=dict)  # a family instance's bindings (pipeline.family)
     family: Any = None  # the pipeline.family.Family of an instance
-    family_params: type | None = None  # the params class an instance chose instead of its family's
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         return self.func(*args, **self.bound, **kwargs)
@@ -85,7 +83,7 @@ class Stage:
         # family instance from its family (load_instance, below).
         if self.family is not None:
             return (load_instance, (self.func.__module__, self.func.__qualname__, self.name, dict(self.inputs),
-                                    self.family_params, dict(self.bound)))
+                                    self.params, dict(self.bound)))
         return (load_stage, (self.func.__module__, self.func.__qualname__))
 
     @property
@@ -118,11 +116,8 @@ class Stage:
 
 def stage(*, name: str, version: str, inputs: Mapping[str, Input | str], output: Schema,
           params: type | None = None, granularity: str = "clip", expand: bool = False,
-          group_by: Callable[..., Mapping[str, list[str]]] | None = None,
-          code_modules: tuple[str, ...] = ()) -> Callable[[Callable[..., Any]], Stage]:
-    """Declare a stage (see module docstring). ``code_modules``: the modules whose code (and
-    in-repo imports) the code digest covers, when that is not the function's own module (a stage
-    a factory declares under a DAG module runs code from elsewhere)."""
+          group_by: Callable[..., Mapping[str, list[str]]] | None = None) -> Callable[[Callable[..., Any]], Stage]:
+    """Declare a stage (see module docstring)."""
 
     def wrap(func: Callable[..., Any]) -> Stage:
         where = f"stage {name!r} ({func.__module__}.{func.__qualname__})"
@@ -154,8 +149,7 @@ def stage(*, name: str, version: str, inputs: Mapping[str, Input | str], output:
         if params is not None and "params" not in wants:
             raise DagError(f"{where}: declares params but the function takes no 'params' argument")
         return Stage(name=name, version=version, func=func, inputs=ports, output=output, params=params,
-                     granularity=granularity, expand=expand, group_by=group_by, wants=wants,
-                     code_modules=tuple(code_modules))
+                     granularity=granularity, expand=expand, group_by=group_by, wants=wants)
 
     return wrap
 

@@ -59,6 +59,16 @@ def test_a_pickled_instance_is_rebuilt_from_its_family_not_found_as_a_module_att
         (st.name, {"offset": 1.5}, {"a": Input("up", optional=True)}, Gain)
 
 
+@dataclass(frozen=True)
+class OtherGain:
+    factor: float = 3.0
+
+
+def test_an_instance_with_its_own_params_class_keeps_it_through_pickling():
+    st = gained.instance("gain_other", inputs={"a": "x"}, params=OtherGain, offset=0.0)
+    assert st.params is OtherGain and pickle.loads(pickle.dumps(st)).params is OtherGain
+
+
 @pytest.mark.parametrize("kwargs, message", [
     (dict(inputs={"a": "x"}), r"binding\(s\) offset missing"),
     (dict(inputs={"a": "x"}, offset=1.0, scale=2.0), r"scale is not a keyword-only parameter"),
