@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from stages.cli import InputError
 
@@ -29,27 +29,16 @@ def load_npy(path: Path) -> Any:
     return arr
 
 
-class LazyChoices:
-    """An argparse ``choices`` whose names come from the dataset catalogue the first time they are
-    needed (parsing or ``--help`` of that command), so that building the parser imports no
-    dataset module; ``also`` are accepted names not listed (deprecated aliases)."""
+class ChoicesWithAliases(list):
+    """An argparse ``choices`` that also accepts ``aliases`` (deprecated names) without listing
+    them in ``--help`` or in the "invalid choice" message."""
 
-    def __init__(self, names: Callable[[], list[str]], also: Callable[[], list[str]] = list):
-        self._names, self._also, self._cache = names, also, None
-
-    def _list(self) -> list[str]:
-        if self._cache is None:
-            self._cache = list(self._names())
-        return self._cache
-
-    def __iter__(self):
-        return iter(self._list())
-
-    def __len__(self) -> int:
-        return len(self._list())
+    def __init__(self, names: list[str], aliases: list[str]):
+        super().__init__(names)
+        self.aliases = frozenset(aliases)
 
     def __contains__(self, name: object) -> bool:
-        return name in self._list() or name in self._also()
+        return super().__contains__(name) or name in self.aliases
 
 
 def readers() -> dict[str, Any]:
@@ -173,18 +162,6 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _synth_choices() -> list[str]:
-    from stages.datasets.catalogue import synth_names
-
-    return synth_names(extra=True)
-
-
-def _synth_aliases() -> list[str]:
-    from stages.datasets.catalogue import DEPRECATED_SYNTH_NAMES
-
-    return list(DEPRECATED_SYNTH_NAMES)
-
-
 def _synth_sources(names: list[str] | None, release: bool = False) -> list[str]:
     """The ``--sources`` asked for (default: every writer not written on request only), with a
     deprecated name of a ``--clips`` set replaced by its new one and a warning saying so."""
@@ -265,7 +242,11 @@ def synth_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--clips", type=int, default=12, help="clips per source (default 12)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--sources", nargs="+", metavar="SOURCE", choices=LazyChoices(_synth_choices, _synth_aliases),
+    from stages.datasets.catalogue import DEPRECATED_SYNTH_NAMES, synth_names
+
+    # The command table fills this parser only when synth parses or prints its help.
+    p.add_argument("--sources", nargs="+", metavar="SOURCE",
+                   choices=ChoicesWithAliases(synth_names(extra=True), list(DEPRECATED_SYNTH_NAMES)),
                    help="of %(choices)s; default: all but expose (ExPose outputs, Kinect files, videos; under "
                         "OUT/xpose), which is written when named")
     p.add_argument("--quirks", action="store_true",
@@ -280,7 +261,7 @@ def synth_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def convert_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--source", required=True, choices=LazyChoices(lambda: sorted(readers())))
+    p.add_argument("--source", required=True, choices=sorted(readers()))
     p.add_argument("path", help="the raw file (or, for uestc, the dataset folder)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.npz")
     p.add_argument("--index", type=int, help="entry of a multi-clip file (humanact12-pkl, uestc, videopose3d)")
@@ -290,7 +271,7 @@ def convert_arguments(p: argparse.ArgumentParser) -> None:
 
 def inspect_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("path")
-    p.add_argument("--source", choices=LazyChoices(lambda: sorted(readers())), help="read PATH with this reader")
+    p.add_argument("--source", choices=sorted(readers()), help="read PATH with this reader")
     p.add_argument("--index", type=int)
     p.add_argument("--json", action="store_true")
 
