@@ -42,13 +42,15 @@ class IndexChoiceError(ValueError):
     """A file holds several clips and ``--index`` is missing or out of range (the message says which)."""
 
 
-def needs_index(path: Path, index: int | None, count: int) -> int:
-    """``index`` checked against the ``count`` clips of a multi-clip file given to convert/inspect."""
+def read_entry(clips: Any, path: Path, index: int | None) -> Any:
+    """Clip ``index`` of a multi-clip file given to convert/inspect (``clips``: its reader, with
+    ``len`` and ``read(i)``), ``IndexChoiceError`` when ``--index`` is missing or out of range."""
+    count = len(clips)
     if index is None:
         raise IndexChoiceError(f"{path}: holds {count} clips; pass --index N (0..{count - 1})")
     if not 0 <= index < count:
         raise IndexChoiceError(f"{path}: --index {index} is out of range (0..{count - 1})")
-    return index
+    return clips.read(index)
 
 
 @dataclass(frozen=True)

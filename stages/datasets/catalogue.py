@@ -3,6 +3,7 @@ of them (their sources and stages, the ``convert`` readers, the synthetic writer
 
 from __future__ import annotations
 
+import functools
 import importlib
 import pkgutil
 from pathlib import Path
@@ -33,9 +34,10 @@ def stages_of(datasets: Iterable[Dataset]) -> list[Stage]:
     return list(found.values())
 
 
+@functools.lru_cache(maxsize=1)
 def registry() -> dict[str, Dataset]:
     """Every dataset of this package, by name (modules in name order); checks that names, source
-    names, reader names and seed slots are unique."""
+    names, reader names and seed slots are unique. Found once per process (callers only read it)."""
     found: dict[str, Dataset] = {}
     for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
         dataset = getattr(importlib.import_module(f"{package.__name__}.{info.name}"), "DATASET", None)

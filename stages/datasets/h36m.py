@@ -9,7 +9,7 @@ from typing import Any, Literal
 
 from pipeline import Input, Source, SourceFile, stage
 from schemas.clip import CLIP_SCHEMA, ClipRecord
-from stages.datasets import Dataset, Reader, Synth, needs_index, release_id
+from stages.datasets import Dataset, Reader, Synth, read_entry, release_id
 
 
 def expmap_clip_id(rel: str) -> str:
@@ -91,8 +91,7 @@ def read_d3(path: Path, index: int | None) -> Any:
 def read_videopose3d(path: Path, index: int | None) -> Any:
     from stages.readers.h36m_positions import VideoPose3DPositions
 
-    clips = VideoPose3DPositions(path)
-    return clips.read(needs_index(path, index, len(clips)))
+    return read_entry(VideoPose3DPositions(path), path, index)
 
 
 DATASET = Dataset(

@@ -9,7 +9,7 @@ from typing import Any
 
 from pipeline import Input, Source, SourceFile, stage
 from schemas.clip import CLIP_SCHEMA, ClipRecord
-from stages.datasets import Dataset, Reader, Synth, needs_index, release_id
+from stages.datasets import Dataset, Reader, Synth, read_entry, release_id
 
 
 @stage(name="humanact12_clip", version="1", inputs={"raw": Input("humanact12")}, output=CLIP_SCHEMA)
@@ -78,8 +78,7 @@ def read_raw(path: Path, index: int | None) -> Any:
 def read_pickle(path: Path, index: int | None) -> Any:
     from stages.readers.humanact12 import HumanAct12Poses
 
-    poses = HumanAct12Poses(path)
-    return poses.read(needs_index(path, index, len(poses)))
+    return read_entry(HumanAct12Poses(path), path, index)
 
 
 DATASET = Dataset(

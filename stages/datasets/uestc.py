@@ -8,7 +8,7 @@ from typing import Any
 
 from pipeline import Input, Source, SourceFile, stage
 from schemas.clip import CLIP_SCHEMA
-from stages.datasets import Dataset, Reader, Synth, needs_index, release_id
+from stages.datasets import Dataset, Reader, Synth, read_entry, release_id
 
 
 @stage(name="uestc_clips", version="1",
@@ -43,8 +43,7 @@ def uestc_clips(pickle: SourceFile, names: SourceFile, frames: SourceFile, class
 def read_release(path: Path, index: int | None) -> Any:
     from stages.readers.uestc import UESTCReader
 
-    reader = UESTCReader(path.parent if path.is_file() else path)
-    return reader.read(needs_index(path, index, len(reader)))
+    return read_entry(UESTCReader(path.parent if path.is_file() else path), path, index)
 
 
 DATASET = Dataset(
